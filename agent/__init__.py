@@ -1,0 +1,1 @@
+"""The AERR agent, baselines, the evaluation loop and the CLI."""

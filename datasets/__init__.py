@@ -1,0 +1,1 @@
+"""Embedded world: procedural houses, raycast simulator, navigation graph, episodes, metrics."""

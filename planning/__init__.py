@@ -1,0 +1,1 @@
+"""Pure decisions on maps: frontiers, values, paths."""
