@@ -104,16 +104,18 @@ class NavGraph:
         i, j, inside = self.column_of(samples)
         if not inside.all():
             return None
-        heights = self.heights[:, i, j]  # (L, n)
-        walkable = self.node_of[:, i, j] >= 0
+        heights = self.heights[:, i, j].T.tolist()  # (n, L); plain floats: this is a hot path
+        walkable = (self.node_of[:, i, j] >= 0).T.tolist()
         z = float(start[2])
         climb = self.body.max_climb_m
-        for k in range(n):
-            dz = np.where(walkable[:, k], np.abs(heights[:, k] - z), np.inf)
-            level = int(np.argmin(dz))
-            if dz[level] > climb:
+        for h_levels, ok_levels in zip(heights, walkable, strict=True):
+            best, best_dz = z, climb + 1.0
+            for h, ok in zip(h_levels, ok_levels, strict=True):
+                if ok and abs(h - z) < best_dz:
+                    best, best_dz = h, abs(h - z)
+            if best_dz > climb:
                 return None
-            z = float(heights[level, k])
+            z = best
         return np.array([target[0], target[1], z])
 
     def distance_field(self, source_nodes: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
@@ -154,12 +156,14 @@ def _column_surfaces(scene_rc, origin_xy: NDArray[np.float64], shape: tuple[int,
     up = nz >= math.cos(math.radians(config.max_slope_deg))
     keep = up.copy()
     if config.closed_meshes:
-        # The next surface above an up-facing one, in the same column, must face down (we are outside solids).
-        same_next = np.zeros_like(keep)
-        same_next[:-1] = ray_ids[1:] == ray_ids[:-1]
-        next_up = np.zeros_like(keep)
-        next_up[:-1] = (nz[1:] > 0.0) & ((z[1:] - z[:-1]) > 1e-3)
-        keep &= ~(same_next & next_up)
+        # The next surface strictly above an up-facing one, in the same column, must face down
+        # (we stand outside solids); coincident faces (a box resting on another) are skipped.
+        key = ray_ids * 1.0e4 + (z - z.min() if len(z) else z)
+        above = np.searchsorted(key, key + 1e-3, side="right")
+        has_above = above < len(key)
+        above_c = np.minimum(above, len(key) - 1)
+        same_ray = has_above & (ray_ids[above_c] == ray_ids)
+        keep &= ~(same_ray & (nz[above_c] > 0.0))
     ray_ids, z = ray_ids[keep], z[keep]
     # Merge candidates of a column closer than merge_height_m, keeping the highest.
     last_of_run = np.ones_like(z, dtype=bool)

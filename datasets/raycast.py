@@ -59,12 +59,16 @@ class SceneRaycaster:
         np.matmul(self._rays_cam, T_world_cam[:3, :3].T.astype(np.float32), out=self._rays_buffer[:, 3:])
         return self._rays_buffer
 
-    def cast(self, rays_world: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
-        """Bare cast: (t_hit, primitive index with misses mapped to the extra last row)."""
+    def cast(self, rays_world: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+        """Bare cast: (t_hit, primitive index with misses mapped to the extra last row).
+
+        The outputs are copied out of Open3D's tensors, which are then released: holding
+        views on them makes the next cast markedly slower.
+        """
         hits = self.raycasting.cast_rays(self._o3d.core.Tensor.from_numpy(rays_world))
-        t_hit = hits["t_hit"].numpy()
-        prim = hits["primitive_ids"].numpy().astype(np.int64)
-        prim[prim >= self._n_triangles] = self._n_triangles  # INVALID_ID -> miss row
+        t_hit = hits["t_hit"].numpy().copy()
+        prim = np.minimum(hits["primitive_ids"].numpy(), np.uint32(self._n_triangles))  # INVALID_ID -> miss row
+        del hits
         return t_hit, prim
 
     def render(self, K: NDArray[np.float64], T_world_cam: NDArray[np.float64], width: int, height: int,
@@ -73,6 +77,6 @@ class SceneRaycaster:
         t_hit, prim = self.cast(rays)
         depth = t_hit.reshape(height, width)
         depth = np.where((depth >= min_depth_m) & (depth <= max_depth_m), depth, 0.0).astype(np.float32)
-        rgb = self._shaded_rgb[prim].reshape(height, width, 3)
-        semantic = self._instance_ids[prim].reshape(height, width)
+        rgb = np.take(self._shaded_rgb, prim, axis=0).reshape(height, width, 3)
+        semantic = np.take(self._instance_ids, prim).reshape(height, width)
         return RenderedFrame(rgb, depth, semantic)

@@ -1,0 +1,30 @@
+"""Ground-truth geodesic distance to an episode's goal view points (for metrics and the oracle)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.navgraph import NavGraph
+
+
+class GoalDistance:
+    """Distance field (m) on the walkable graph from the nearest view point of any goal."""
+
+    def __init__(self, navgraph: NavGraph, episode: Episode) -> None:
+        self.navgraph = navgraph
+        nodes = [navgraph.locate(np.array(vp.xyz_world)) for goal in episode.goals for vp in goal.view_points]
+        self.source_nodes = np.array(sorted({n for n in nodes if n >= 0}), dtype=np.int64)
+        self.field_m, self.predecessors = navgraph.distance_field(self.source_nodes)
+
+    def node_at(self, xyz_world: NDArray[np.float64]) -> int:
+        return self.navgraph.locate(np.asarray(xyz_world, float))
+
+    def at(self, xyz_world: NDArray[np.float64]) -> float:
+        """Geodesic distance from a world point to the goals' view points; inf off the graph."""
+        node = self.node_at(xyz_world)
+        return float(self.field_m[node]) if node >= 0 else float("inf")
+
+    def path_from(self, node: int) -> list[int]:
+        return self.navgraph.path_to_source(node, self.predecessors)
