@@ -93,8 +93,9 @@ class NavGraph:
     def try_move(self, xyz_from: NDArray[np.float64], xy_to: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """The motion rule: the new pose point, or None when the straight move is blocked.
 
-        Samples every half cell must lie on walkable cells, each within max_climb of the
-        height at the previous sample; the agent's height follows the surface.
+        Samples every half cell must lie on walkable cells; at each, the walkable level
+        closest to the start height is taken, and consecutive samples may differ by at most
+        max_climb. The agent's height follows the surface.
         """
         start = np.asarray(xyz_from, float)
         target = np.asarray(xy_to, float)
@@ -104,19 +105,16 @@ class NavGraph:
         i, j, inside = self.column_of(samples)
         if not inside.all():
             return None
-        heights = self.heights[:, i, j].T.tolist()  # (n, L); plain floats: this is a hot path
-        walkable = (self.node_of[:, i, j] >= 0).T.tolist()
-        z = float(start[2])
-        climb = self.body.max_climb_m
-        for h_levels, ok_levels in zip(heights, walkable, strict=True):
-            best, best_dz = z, climb + 1.0
-            for h, ok in zip(h_levels, ok_levels, strict=True):
-                if ok and abs(h - z) < best_dz:
-                    best, best_dz = h, abs(h - z)
-            if best_dz > climb:
-                return None
-            z = best
-        return np.array([target[0], target[1], z])
+        heights = self.heights[:, i, j]  # (L, n)
+        dz = np.where(self.node_of[:, i, j] >= 0, np.abs(heights - float(start[2])), np.inf)
+        level = np.argmin(dz, axis=0)
+        z = heights[level, np.arange(n)]
+        if not np.isfinite(dz[level, np.arange(n)]).all():
+            return None
+        steps = np.abs(np.diff(np.concatenate([[start[2]], z])))
+        if steps.max() > self.body.max_climb_m:
+            return None
+        return np.array([target[0], target[1], float(z[-1])])
 
     def distance_field(self, source_nodes: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
         """Geodesic distance (m) from every node to the nearest source, and predecessors toward it."""
@@ -186,9 +184,13 @@ def _open_cells(scene_rc, origin_xy, heights: NDArray[np.float32], present: NDAr
 
     lev, ix, iy = np.nonzero(present)
     base = np.column_stack([origin_xy[0] + (ix + 0.5) * cell, origin_xy[1] + (iy + 0.5) * cell, heights[lev, ix, iy]])
-    z_lo, z_hi = body.max_climb_m + 0.01, body.height_m
-    half_band = (z_hi - z_lo) / 2
     column_half_diagonal = cell * math.sqrt(0.5)
+    n_samples = max(2, math.ceil(body.height_m / cell) + 1)
+    threshold = math.hypot(column_half_diagonal, 0.5 * body.height_m / (n_samples - 1))
+    # Start the band a threshold above max_climb: a step the agent may climb, seen at the
+    # column's edge, must not count as an obstacle.
+    z_lo, z_hi = body.max_climb_m + threshold + 0.005, body.height_m
+    half_band = (z_hi - z_lo) / 2
 
     def distances(points: NDArray[np.float64]) -> NDArray[np.float64]:
         return scene_rc.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
@@ -198,10 +200,7 @@ def _open_cells(scene_rc, origin_xy, heights: NDArray[np.float32], present: NDAr
     d_mid = distances(mid)
     is_open = d_mid > math.hypot(half_band, column_half_diagonal)
     near = np.flatnonzero(~is_open & (d_mid > column_half_diagonal))
-    n_samples = max(2, math.ceil((z_hi - z_lo) / cell) + 1)
     offsets = np.linspace(z_lo, z_hi, n_samples)
-    spacing = offsets[1] - offsets[0]
-    threshold = math.hypot(column_half_diagonal, spacing / 2)
     if near.size:
         pts = (base[near][:, None, :] + np.stack([np.zeros(n_samples), np.zeros(n_samples), offsets], 1)[None]).reshape(-1, 3)
         d = distances(pts).reshape(near.size, n_samples)

@@ -270,7 +270,7 @@ def render_topdown(
         _draw_trajectory(panels, panel_of_z, frame, trajectory_xyz)
     if episode is not None:
         for vp in (vp for goal in episode.goals for vp in goal.view_points):
-            cv2.circle(panels[panel_of_z(vp.xyz_world[2])], _pt(vp.xyz_world, frame), 2, VIEW_POINT, -1)
+            cv2.circle(panels[panel_of_z(vp.xyz_world[2])], _pt(vp.xyz_world, frame), 3, VIEW_POINT, -1)
         start = episode.start_xyz_world
         cv2.circle(panels[panel_of_z(start[2])], _pt(start, frame), 9, START, 2)  # ring: episode start
     for floor, img in zip(floors, panels, strict=True):

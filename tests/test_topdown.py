@@ -14,6 +14,7 @@ from aerrnav.datasets.topdown import (
     END,
     STAIRS,
     START,
+    TITLE_PX,
     TRAJECTORY,
     VIEW_POINT,
     WALKABLE,
@@ -27,11 +28,12 @@ from aerrnav.datasets.topdown import (
 
 
 def _walk_from(navgraph: NavGraph, entry_xyz: tuple[float, float, float]) -> np.ndarray:
-    """(N,3) shortest path from the node farthest (geodesically) from `entry_xyz` to it."""
+    """(N,3) shortest path from the node farthest (geodesically) from `entry_xyz` on its floor to it."""
     entry = navgraph.nearest_node(np.array(entry_xyz))
     assert entry >= 0
     dist, pred = navgraph.distance_field(np.array([entry]))
-    far = int(np.argmax(np.where(np.isfinite(dist), dist, -1.0)))
+    same_floor = np.abs(navgraph.node_xyz[:, 2] - entry_xyz[2]) < 0.1
+    far = int(np.argmax(np.where(np.isfinite(dist) & same_floor, dist, -1.0)))
     return navgraph.node_xyz[navgraph.path_to_source(far, pred)]
 
 
@@ -43,13 +45,19 @@ def house() -> tuple[Scene, NavGraph, np.ndarray]:
     stair = scene.stairs[0]
     bottom, top = np.array(stair.bottom_entry_xyz), np.array(stair.top_entry_xyz)
     climb = bottom + np.linspace(0.0, 1.0, 20)[:, None] * (top - bottom)
-    trajectory = np.vstack([_walk_from(navgraph, stair.bottom_entry_xyz), climb,
-                            _walk_from(navgraph, stair.top_entry_xyz)[::-1]])
+    trajectory = np.vstack(
+        [_walk_from(navgraph, stair.bottom_entry_xyz), climb, _walk_from(navgraph, stair.top_entry_xyz)[::-1]]
+    )
     return scene, navgraph, trajectory
 
 
+def _fraction(image: np.ndarray, color: tuple[int, int, int]) -> float:
+    """Share of the pixels of `image` that have exactly `color`."""
+    return float(np.all(image == np.array(color, np.uint8), axis=-1).mean())
+
+
 def _has(image: np.ndarray, color: tuple[int, int, int]) -> bool:
-    return bool(np.all(image == np.array(color, np.uint8), axis=-1).any())
+    return _fraction(image, color) > 0
 
 
 def test_panels_and_colours(house: tuple[Scene, NavGraph, np.ndarray]) -> None:
@@ -74,8 +82,9 @@ def test_deterministic_and_optional_layers(house: tuple[Scene, NavGraph, np.ndar
     assert np.array_equal(first, render_topdown(scene, navgraph, trajectory))
     bare = render_topdown(scene)  # no navgraph, no trajectory
     assert bare.shape == first.shape
-    maps = bare[: panel_frame(scene, 25.0).height_px]
-    assert not _has(maps, WALKABLE) and not _has(maps, TRAJECTORY) and _has(maps, STAIRS)
+    maps, bare_maps = first[: panel_frame(scene, 25.0).height_px], bare[: panel_frame(scene, 25.0).height_px]
+    assert _fraction(maps, WALKABLE) > 0.2 and _fraction(bare_maps, WALKABLE) < 0.01  # (text antialiasing)
+    assert not _has(bare_maps, TRAJECTORY) and _has(bare_maps, STAIRS)
     big = render_topdown(scene, px_per_m=40.0)
     assert big.shape[1] == 2 * panel_frame(scene, 40.0).width_px
 
@@ -94,16 +103,19 @@ def test_episode_view_points(house: tuple[Scene, NavGraph, np.ndarray]) -> None:
 
 @pytest.mark.parametrize(
     ("xy", "colrow"),
-    [((0.0, 10.0), (0, 26)), ((1.0, 9.0), (20, 46)), ((-0.5, 10.5), (-10, 16))],
+    [((0.0, 10.0), (0, 0)), ((1.0, 9.0), (20, 20)), ((-0.5, 10.5), (-10, -10)), ((2.0, 10.0), (40, 0))],
 )
 def test_world_pixel_mapping(xy: tuple[float, float], colrow: tuple[int, int]) -> None:
-    frame = PanelFrame(x_min_m=0.0, y_max_m=10.0, px_per_m=20.0, width_px=200, height_px=226)
-    assert world_to_pixel(np.array(xy), frame).tolist() == [list(colrow)]  # x right, y up
-    assert np.allclose(pixel_to_world(np.array(colrow), frame), [xy])
+    """x grows to the right, y upward; rows start below the title strip."""
+    frame = PanelFrame(x_min_m=0.0, y_max_m=10.0, px_per_m=20.0, width_px=200, height_px=200 + TITLE_PX)
+    expected = [colrow[0], colrow[1] + TITLE_PX]
+    assert world_to_pixel(np.array(xy), frame).tolist() == [expected]
+    assert np.allclose(pixel_to_world(np.array(expected), frame), [xy])
 
 
 def test_save_png_round_trip(tmp_path, house: tuple[Scene, NavGraph, np.ndarray]) -> None:
     scene, navgraph, trajectory = house
     image = render_topdown(scene, navgraph, trajectory)
     path = save_png(tmp_path / "sub" / "topdown.png", image)
-    assert np.array_equal(cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB), image)
+    loaded = cv2.imread(str(path))
+    assert loaded is not None and np.array_equal(cv2.cvtColor(loaded, cv2.COLOR_BGR2RGB), image)

@@ -1,0 +1,120 @@
+"""Batch evaluation: episodes in, one JSONL line per episode out, resumable, with a summary."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from aerrnav.agent.config import RunConfig, save_config
+from aerrnav.agent.evaluation import Agent, run_episode
+from aerrnav.agent.oracle import OracleAgent
+from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.metrics import EpisodeResult, summarize
+from aerrnav.datasets.simulator import EmbeddedSim, UnreachableStartError
+
+log = logging.getLogger(__name__)
+
+RESULTS_FILE = "episodes.jsonl"
+
+
+def resolve_scene_path(scene_id: str, scenes_dir: Path | None) -> Path:
+    """An episode's scene file: `scene_id` itself if it exists, else under `scenes_dir`."""
+    direct = Path(scene_id)
+    if direct.exists():
+        return direct
+    if scenes_dir is not None:
+        for candidate in (scenes_dir / scene_id, scenes_dir / direct.name):
+            if candidate.exists():
+                return candidate
+    raise FileNotFoundError(f"scene {scene_id!r} not found (looked in {scenes_dir or 'the working directory'})")
+
+
+def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
+    if config.agent == "oracle":
+        return OracleAgent(sim.navgraph, config.sim.body, config.success_distance_m)
+    raise ValueError(f"unknown agent {config.agent!r}")
+
+
+def read_results(path: Path) -> list[EpisodeResult]:
+    """Finished results of a run; a torn last line (a killed run) is skipped with a warning."""
+    results = []
+    if not path.exists():
+        return results
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            results.append(EpisodeResult.from_dict(json.loads(line)))
+        except (json.JSONDecodeError, KeyError, TypeError) as err:
+            log.warning("%s:%d: unreadable result line skipped (%s)", path, number, err)
+    return results
+
+
+def _json_line(result: EpisodeResult) -> str:
+    data = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in result.to_dict().items()}
+    return json.dumps(data)
+
+
+def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Path, config: RunConfig,
+              limit: int | None = None, show_progress: bool = True) -> dict[str, object]:
+    """Run every episode not yet in `out_dir/episodes.jsonl`; returns the summary of all results."""
+    from tqdm import tqdm
+
+    from aerrnav.datasets.mesh_scene import load_scene
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_config(config, out_dir / "config.yaml")
+    results_path = out_dir / RESULTS_FILE
+    done = {r.episode_id: r for r in read_results(results_path)}
+    todo = [e for e in episodes if e.episode_id not in done]
+    if limit is not None:
+        todo = todo[: max(0, limit - len(done))]
+    todo.sort(key=lambda e: e.scene_id)
+    results = list(done.values())
+    sims: dict[str, EmbeddedSim] = {}
+    bar = tqdm(todo, desc="episodes", unit="ep", disable=not show_progress)
+    with results_path.open("a") as sink:
+        for episode in bar:
+            if episode.scene_id not in sims:
+                sims.clear()  # one scene in memory at a time
+                scene = load_scene(resolve_scene_path(episode.scene_id, scenes_dir))
+                sims[episode.scene_id] = EmbeddedSim(scene, config.sim, seed=config.seed)
+            sim = sims[episode.scene_id]
+            try:
+                run = run_episode(sim, make_agent(config, sim), episode, config.success_distance_m)
+            except UnreachableStartError as err:
+                log.error("%s", err)
+                continue
+            results.append(run.result)
+            (out_dir / "trajectories").mkdir(exist_ok=True)
+            np.save(out_dir / "trajectories" / f"{episode.episode_id}.npy", run.trajectory_xyz)
+            sink.write(_json_line(run.result) + "\n")
+            sink.flush()
+            summary = summarize(results)
+            bar.set_postfix(SR=f"{summary['sr']:.3f}", SPL=f"{summary['spl']:.3f}")
+    summary = summarize(results)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    return summary
+
+
+def format_summary(summary: dict[str, object]) -> str:
+    """A plain-text table of the headline figures."""
+    rows = [("all", "episodes", "sr", "spl", "soft_spl", "dts_m"), ("inter-floor", "inter_floor_episodes",
+            "inter_floor_sr", "inter_floor_spl", "inter_floor_soft_spl", "inter_floor_dts_m"),
+            ("intra-floor", "intra_floor_episodes", "intra_floor_sr", "intra_floor_spl", "intra_floor_soft_spl",
+             "intra_floor_dts_m")]  # fmt: skip
+
+    def cell(key: str) -> str:
+        value = summary.get(key)
+        return "-" if value is None else (f"{value:.3f}" if isinstance(value, float) else str(value))
+
+    lines = [f"{'split':<12} {'episodes':>8} {'SR':>7} {'SPL':>7} {'SoftSPL':>8} {'DTS (m)':>8}"]
+    for name, *keys in rows:
+        lines.append(f"{name:<12} {cell(keys[0]):>8} {cell(keys[1]):>7} {cell(keys[2]):>7} {cell(keys[3]):>8} {cell(keys[4]):>8}")
+    lines.append(f"success distance: {summary.get('success_distance_m')} m")
+    return "\n".join(lines)

@@ -1,0 +1,187 @@
+"""`aerr-nav`: the command line. Heavy imports (open3d, torch, ompl) stay inside commands."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+app = typer.Typer(help="AERR-Nav: multi-floor zero-shot object navigation on an Open3D mapping pipeline.",
+                  no_args_is_help=True, pretty_exceptions_enable=False)
+scenes_app = typer.Typer(help="Procedural multi-floor houses.", no_args_is_help=True)
+episodes_app = typer.Typer(help="ObjectNav episodes (Habitat v1 json.gz).", no_args_is_help=True)
+app.add_typer(scenes_app, name="scenes")
+app.add_typer(episodes_app, name="episodes")
+
+log = logging.getLogger("aerrnav")
+
+ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="YAML file overriding config defaults.")]  # noqa: UP045
+
+
+@app.callback()
+def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug logging.")] = False) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+@scenes_app.command("generate")
+def scenes_generate(
+    out: Annotated[Path, typer.Option(help="Output folder for scene bundles (.ply + .json).")],
+    count: Annotated[int, typer.Option(help="Number of houses.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the first house; house i uses seed + i.")] = 0,
+    floors: Annotated[Optional[str], typer.Option(help="Floors as N or MIN-MAX (default 1-3).")] = None,  # noqa: UP045
+    config: ConfigOpt = None,
+) -> None:
+    """Generate furnished multi-floor houses."""
+    from aerrnav.agent.config import WorldConfig, load_config, save_config
+    from aerrnav.datasets.houses import generate_house
+    from aerrnav.datasets.scene import save_scene
+
+    overrides = {}
+    if floors:
+        lo, _, hi = floors.partition("-")
+        overrides = {"house": {"n_floors": (int(lo), int(hi or lo))}}
+    world = load_config(WorldConfig, config, **overrides)
+    save_config(world, out / "world_config.yaml")
+    for i in range(count):
+        scene = generate_house(seed + i, world.house)
+        path = save_scene(scene, out)
+        log.info("%s: %d floors, %d stairs, %d objects", path, len(scene.floors), len(scene.stairs), len(scene.instances))
+
+
+@episodes_app.command("generate")
+def episodes_generate(
+    scenes: Annotated[Path, typer.Option(help="Folder of scene bundles (every *.ply with a sidecar).")],
+    out: Annotated[Path, typer.Option(help="Split file to write, e.g. out/episodes/val.json.gz.")],
+    per_scene: Annotated[Optional[int], typer.Option(help="Episodes per scene.")] = None,  # noqa: UP045
+    inter_floor_share: Annotated[Optional[float], typer.Option(help="Wanted share of inter-floor episodes.")] = None,  # noqa: UP045
+    seed: Annotated[int, typer.Option(help="Episode sampling seed.")] = 0,
+    config: ConfigOpt = None,
+) -> None:
+    """Draw ObjectNav episodes on scene bundles and write them in the Habitat schema."""
+    from aerrnav.agent.config import WorldConfig, load_config
+    from aerrnav.datasets.episode import EpisodeSet
+    from aerrnav.datasets.episode_gen import generate_episodes
+    from aerrnav.datasets.furniture import HM3D_CATEGORIES
+    from aerrnav.datasets.habitat_io import save_episode_set
+    from aerrnav.datasets.mesh_scene import load_scene
+    from aerrnav.datasets.simulator import EmbeddedSim
+
+    gen = {k: v for k, v in {"episodes_per_scene": per_scene, "inter_floor_share": inter_floor_share}.items() if v is not None}
+    world = load_config(WorldConfig, config, episodes=gen)
+    paths = sorted(p for p in scenes.glob("*.ply") if p.with_suffix(".json").exists())
+    if not paths:
+        _fail(f"{scenes}: no scene bundles (*.ply with a .json sidecar)")
+    episodes = []
+    for k, path in enumerate(paths):
+        sim = EmbeddedSim(load_scene(path), world.sim)
+        episodes += generate_episodes(sim, world.episodes, seed + k, path.name)
+    categories = {c: i for i, c in enumerate(dict.fromkeys([*HM3D_CATEGORIES, *world.episodes.categories]))}
+    written = save_episode_set(EpisodeSet(episodes, categories, categories), out)
+    log.info("%d episodes in %d files under %s", len(episodes), len(written), out.parent)
+
+
+@episodes_app.command("info")
+def episodes_info(file: Annotated[Path, typer.Argument(help="Split file (…/val.json.gz) or shard.")]) -> None:
+    """Counts per category and floor relation, distance statistics."""
+    from aerrnav.datasets.episode_stats import episode_statistics, format_statistics
+    from aerrnav.datasets.habitat_io import EpisodeFileError, load_episode_set
+
+    try:
+        stats = episode_statistics(load_episode_set(file))
+    except EpisodeFileError as err:
+        _fail(str(err))
+    typer.echo(format_statistics(stats))
+
+
+@app.command("run")
+def run(
+    episodes: Annotated[Path, typer.Option(help="Split file of episodes.")],
+    out: Annotated[Path, typer.Option(help="Results folder (episodes.jsonl, summary.json, config.yaml).")],
+    scenes: Annotated[Optional[Path], typer.Option(help="Folder the episodes' scene ids are relative to.")] = None,  # noqa: UP045
+    agent: Annotated[str, typer.Option(help="Agent to run.")] = "oracle",
+    limit: Annotated[Optional[int], typer.Option(help="Run at most this many episodes.")] = None,  # noqa: UP045
+    success_distance: Annotated[Optional[float], typer.Option(help="Success distance (m).")] = None,  # noqa: UP045
+    config: ConfigOpt = None,
+) -> None:
+    """Evaluate an agent on episodes; resumable (finished episodes are skipped)."""
+    from aerrnav.agent.batch import format_summary, run_batch
+    from aerrnav.agent.config import RunConfig, load_config
+    from aerrnav.datasets.habitat_io import load_episode_set
+
+    run_config = load_config(RunConfig, config, agent=agent, success_distance_m=success_distance)
+    summary = run_batch(load_episode_set(episodes).episodes, scenes, out, run_config, limit=limit,
+                        show_progress=sys.stderr.isatty())
+    typer.echo(format_summary(summary))
+
+
+@app.command("render")
+def render(
+    scene: Annotated[Path, typer.Option(help="Scene mesh (.ply/.obj/.glb).")],
+    x: Annotated[float, typer.Option(help="World x (m).")],
+    y: Annotated[float, typer.Option(help="World y (m).")],
+    z: Annotated[float, typer.Option(help="World z of the floor under the agent (m).")] = 0.0,
+    yaw_deg: Annotated[float, typer.Option(help="Heading, counter-clockwise from +x (deg).")] = 0.0,
+    pitch_deg: Annotated[float, typer.Option(help="Camera tilt, up positive (deg).")] = 0.0,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/render"),
+    config: ConfigOpt = None,
+) -> None:
+    """Render RGB, depth and semantic PNGs at a pose."""
+    import math
+
+    from aerrnav.agent.config import RunConfig, load_config
+    from aerrnav.agent.pictures import save_observation
+    from aerrnav.datasets.env import Pose
+    from aerrnav.datasets.mesh_scene import load_scene
+    from aerrnav.datasets.simulator import EmbeddedSim
+
+    sim = EmbeddedSim(load_scene(scene), load_config(RunConfig, config).sim)
+    observation = sim.render_pose(Pose((x, y, z), math.radians(yaw_deg), math.radians(pitch_deg)))
+    for path in save_observation(observation, out, "view"):
+        typer.echo(str(path))
+
+
+@app.command("topdown")
+def topdown(
+    scene: Annotated[Path, typer.Option(help="Scene mesh with its sidecar.")],
+    out: Annotated[Path, typer.Option(help="PNG to write.")],
+    results: Annotated[Optional[Path], typer.Option(help="A run's results folder, for a trajectory.")] = None,  # noqa: UP045
+    episode: Annotated[Optional[str], typer.Option(help="Episode id whose trajectory to draw.")] = None,  # noqa: UP045
+) -> None:
+    """A top-down picture of a scene: floors, stairs, objects, optionally a trajectory."""
+    import numpy as np
+
+    from aerrnav.datasets.mesh_scene import load_scene
+    from aerrnav.datasets.navgraph import build_navgraph
+    from aerrnav.datasets.topdown import render_topdown, save_png
+
+    loaded = load_scene(scene)
+    trajectory = None
+    if results is not None and episode is not None:
+        path = results / "trajectories" / f"{episode}.npy"
+        if not path.exists():
+            _fail(f"{path}: no trajectory saved for episode {episode}")
+        trajectory = np.load(path)
+    save_png(out, render_topdown(loaded, build_navgraph(loaded), trajectory_xyz=trajectory))
+    typer.echo(str(out))
+
+
+@app.command("demo")
+def demo(
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/demo"),
+    seed: Annotated[int, typer.Option(help="House and episode seed.")] = 0,
+    episodes_count: Annotated[int, typer.Option("--episodes", help="Episodes to run.")] = 8,
+) -> None:
+    """Generate a 2-floor house and episodes, run the oracle, write results and pictures."""
+    from aerrnav.agent.demo import run_demo
+
+    summary_text = run_demo(out, seed, episodes_count)
+    typer.echo(summary_text)
+    typer.echo(f"results and pictures in {out.resolve()}")

@@ -1,0 +1,75 @@
+"""Run configuration: validated, frozen, with partial YAML overrides; saved next to results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from aerrnav.datasets.episode_gen import EpisodeGenConfig
+from aerrnav.datasets.houses import HouseConfig
+from aerrnav.datasets.simulator import SimConfig
+
+ConfigT = TypeVar("ConfigT", bound=BaseModel)
+
+
+class ConfigError(ValueError):
+    """A configuration file is unreadable or does not validate."""
+
+
+class RunConfig(BaseModel):
+    """Everything a batch run depends on."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    agent: Literal["oracle"] = Field("oracle", description="Which agent runs the episodes.")
+    success_distance_m: float = Field(
+        0.1, gt=0, description="STOP within this geodesic distance of a view point succeeds (m); paper/ASCENT 0.1."
+    )
+    seed: int = Field(0, description="Seed of the simulator's noise models.")
+    sim: SimConfig = Field(default_factory=SimConfig, description="Simulator settings.")
+
+
+class WorldConfig(BaseModel):
+    """Scene and episode generation settings."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    house: HouseConfig = Field(default_factory=HouseConfig, description="Procedural house ranges.")
+    episodes: EpisodeGenConfig = Field(default_factory=EpisodeGenConfig, description="Episode drawing.")
+    sim: SimConfig = Field(default_factory=SimConfig, description="Simulator (body, navigation graph) settings.")
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_config(cls: type[ConfigT], path: str | Path | None = None, **overrides: Any) -> ConfigT:
+    """Defaults of `cls`, overridden by a (partial) YAML file, then by keyword overrides."""
+    data: dict[str, Any] = cls().model_dump()
+    if path is not None:
+        try:
+            loaded = yaml.safe_load(Path(path).read_text()) or {}
+        except FileNotFoundError as err:
+            raise ConfigError(f"{path}: config file not found") from err
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: not valid YAML: {err}") from err
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"{path}: top level must be a mapping")
+        data = _merge(data, loaded)
+    data = _merge(data, {k: v for k, v in overrides.items() if v is not None})
+    try:
+        return cls.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(f"{path or cls.__name__}: {err}") from err
+
+
+def save_config(config: BaseModel, path: str | Path) -> None:
+    """Write the resolved config as YAML."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False))
