@@ -155,13 +155,17 @@ def _column_surfaces(scene_rc, origin_xy: NDArray[np.float64], shape: tuple[int,
     keep = up.copy()
     if config.closed_meshes:
         # The next surface strictly above an up-facing one, in the same column, must face down
-        # (we stand outside solids); coincident faces (a box resting on another) are skipped.
-        key = ray_ids * 1.0e4 + (z - z.min() if len(z) else z)
-        above = np.searchsorted(key, key + 1e-3, side="right")
-        has_above = above < len(key)
-        above_c = np.minimum(above, len(key) - 1)
-        same_ray = has_above & (ray_ids[above_c] == ray_ids)
-        keep &= ~(same_ray & (nz[above_c] > 0.0))
+        # (we stand outside solids). Coincident faces (a box resting on another) form one
+        # group, which counts as facing up if any of its faces does.
+        new_group = np.ones(len(z), dtype=bool)
+        new_group[1:] = (ray_ids[1:] != ray_ids[:-1]) | (z[1:] - z[:-1] > 1e-3)
+        group = np.cumsum(new_group) - 1
+        starts = np.flatnonzero(new_group)
+        group_up = np.maximum.reduceat(nz, starts) > 0.0 if len(z) else np.zeros(0, bool)
+        group_ray = ray_ids[starts]
+        next_group = np.minimum(group + 1, len(starts) - 1)
+        inside = (group + 1 < len(starts)) & (group_ray[next_group] == ray_ids) & group_up[next_group]
+        keep &= ~inside
     ray_ids, z = ray_ids[keep], z[keep]
     # Merge candidates of a column closer than merge_height_m, keeping the highest.
     last_of_run = np.ones_like(z, dtype=bool)

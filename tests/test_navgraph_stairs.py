@@ -1,0 +1,111 @@
+"""Synthetic staircases: the walkable graph and the simulator's motion on stairs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from aerrnav.datasets.env import Action
+from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.navgraph import build_navgraph
+from aerrnav.datasets.simulator import EmbeddedSim, SimConfig
+
+from .synthetic import STOREY_M, staircase_scene
+
+SMALL = SimConfig(width_px=64, height_px=48)
+
+
+def _joined(scene) -> bool:
+    graph = build_navgraph(scene)
+    stair = scene.stairs[0]
+    bottom, top = graph.locate(np.array(stair.bottom_entry_xyz)), graph.locate(np.array(stair.top_entry_xyz))
+    assert bottom >= 0 and top >= 0, "stair entry points must be walkable"
+    return bool(graph.component[bottom] == graph.component[top])
+
+
+@pytest.mark.parametrize("kind", ["straight", "L", "U"])
+@pytest.mark.parametrize("riser_m", [0.15, 0.19])
+def test_stairs_join_the_floors(kind: str, riser_m: float) -> None:
+    assert _joined(staircase_scene(kind, riser_m=riser_m))
+
+
+def test_floors_connect_only_through_stairs() -> None:
+    scene = staircase_scene("straight", with_stairs=False)
+    graph = build_navgraph(scene)
+    z = graph.node_xyz[:, 2]
+    lower = set(graph.component[np.abs(z) < 0.05])
+    upper = set(graph.component[np.abs(z - STOREY_M) < 0.05])
+    assert lower and upper and not lower & upper
+
+
+def test_riser_above_max_climb_blocks() -> None:
+    assert not _joined(staircase_scene("straight", riser_m=0.25))
+
+
+def _episode(xyz, yaw: float) -> Episode:
+    return Episode("t", "synthetic", tuple(float(v) for v in xyz), yaw, "chair", (), 0.0, 0.0)
+
+
+def test_agent_walks_up_and_down_a_staircase() -> None:
+    scene = staircase_scene("straight")
+    sim = EmbeddedSim(scene, SMALL)
+    stair = scene.stairs[0]
+    sim.reset(_episode(stair.bottom_entry_xyz, math.pi / 2))  # the flight rises toward +y
+    heights = []
+    for _ in range(40):
+        obs = sim.step(Action.MOVE_FORWARD)
+        heights.append(obs.pose.xyz_world[2])
+    assert max(heights) == pytest.approx(STOREY_M, abs=1e-3)
+    assert all(b >= a - 1e-6 for a, b in zip(heights, heights[1:], strict=False))  # never falls back
+    assert max(np.diff([0.0, *heights])) <= sim.config.body.max_climb_m + 1e-6
+    for _ in range(6):
+        sim.step(Action.TURN_LEFT)
+    for _ in range(45):
+        obs = sim.step(Action.MOVE_FORWARD)
+    assert obs.pose.xyz_world[2] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_blocked_move_does_not_slide() -> None:
+    scene = staircase_scene("straight")
+    sim = EmbeddedSim(scene, SMALL)
+    sim.reset(_episode((4.5, 4.0, 0.0), 0.0))  # facing the +x exterior wall at x = 6
+    positions = [sim.step(Action.MOVE_FORWARD).pose.xyz_world for _ in range(12)]
+    last = sim.step(Action.MOVE_FORWARD)
+    assert last.collided
+    assert last.pose.xyz_world == positions[-1]
+    assert last.pose.xyz_world[1] == pytest.approx(4.0)  # no sideways component
+    assert 6.0 - last.pose.xyz_world[0] >= sim.config.body.radius_m - 1e-6
+
+
+def test_turns_and_tilt_limits() -> None:
+    sim = EmbeddedSim(staircase_scene("straight"), SMALL)
+    start = sim.reset(_episode((4.5, 4.0, 0.0), 0.0))
+    assert sim.step(Action.TURN_LEFT).pose.yaw_rad == pytest.approx(math.radians(30))
+    for _ in range(5):
+        obs = sim.step(Action.LOOK_DOWN)
+    assert obs.pose.pitch_rad == pytest.approx(-math.radians(60))
+    assert start.depth_m.dtype == np.float32 and start.rgb.shape == (48, 64, 3)
+    valid = start.depth_m[start.depth_m > 0]
+    assert valid.min() >= 0.5 and valid.max() <= 5.0
+
+
+def test_same_seed_same_observations() -> None:
+    scene = staircase_scene("U")
+    a = EmbeddedSim(scene, SMALL)
+    b = EmbeddedSim(scene, SMALL)
+    ep = _episode(scene.stairs[0].bottom_entry_xyz, 1.0)
+    oa, ob = a.reset(ep), b.reset(ep)
+    for action in [Action.MOVE_FORWARD, Action.TURN_RIGHT, Action.MOVE_FORWARD, Action.LOOK_UP]:
+        oa, ob = a.step(action), b.step(action)
+    assert oa.rgb.tobytes() == ob.rgb.tobytes() and oa.depth_m.tobytes() == ob.depth_m.tobytes()
+    assert np.array_equal(oa.semantic_ids, ob.semantic_ids)
+
+
+def test_unreachable_start_is_a_clear_error() -> None:
+    from aerrnav.datasets.simulator import UnreachableStartError
+
+    sim = EmbeddedSim(staircase_scene("straight"), SMALL)
+    with pytest.raises(UnreachableStartError, match="start_position"):
+        sim.reset(_episode((-5.0, -5.0, 0.0), 0.0))
