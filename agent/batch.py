@@ -9,7 +9,6 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
-
 from aerrnav.agent.config import RunConfig, save_config
 from aerrnav.agent.evaluation import Agent, run_episode
 from aerrnav.agent.oracle import OracleAgent
@@ -63,9 +62,8 @@ def _json_line(result: EpisodeResult) -> str:
 def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Path, config: RunConfig,
               limit: int | None = None, show_progress: bool = True) -> dict[str, object]:
     """Run every episode not yet in `out_dir/episodes.jsonl`; returns the summary of all results."""
-    from tqdm import tqdm
-
     from aerrnav.datasets.mesh_scene import load_scene
+    from tqdm import tqdm
 
     out_dir.mkdir(parents=True, exist_ok=True)
     save_config(config, out_dir / "config.yaml")

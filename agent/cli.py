@@ -157,7 +157,6 @@ def topdown(
 ) -> None:
     """A top-down picture of a scene: floors, stairs, objects, optionally a trajectory."""
     import numpy as np
-
     from aerrnav.datasets.mesh_scene import load_scene
     from aerrnav.datasets.navgraph import build_navgraph
     from aerrnav.datasets.topdown import render_topdown, save_png

@@ -6,11 +6,10 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
-
 from aerrnav.datasets.episode_gen import EpisodeGenConfig
 from aerrnav.datasets.houses import HouseConfig
 from aerrnav.datasets.simulator import SimConfig
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 ConfigT = TypeVar("ConfigT", bound=BaseModel)
 

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-
 from aerrnav.datasets.env import Action, Observation
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.goal_distance import GoalDistance
@@ -53,7 +52,7 @@ def run_episode(sim: EmbeddedSim, agent: Agent, episode: Episode, success_distan
         t0 = time.perf_counter()
         try:
             action = agent.act(observation)
-        except Exception:  # noqa: BLE001 - the loop must survive any agent bug; it is logged and counted
+        except Exception:
             log.error("episode %s: agent raised at step %d:\n%s", episode.episode_id, len(actions), traceback.format_exc())
             failure = "agent_error"
             action = Action.STOP

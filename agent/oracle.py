@@ -14,7 +14,6 @@ import logging
 import math
 
 import numpy as np
-
 from aerrnav.datasets.env import Action, AgentBody, Observation
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.goal_distance import GoalDistance

@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
-
 from aerrnav.datasets.env import Observation
+from numpy.typing import NDArray
 
 
 def depth_to_rgb(depth_m: NDArray[np.float32], max_depth_m: float = 5.0) -> NDArray[np.uint8]:

@@ -19,7 +19,6 @@ import numpy as np
 
 def _step_vs_cast(seed: int, steps: int) -> dict[str, float]:
     import open3d as o3d
-
     from aerrnav.datasets.env import Action
     from aerrnav.datasets.episode import Episode
     from aerrnav.datasets.houses import HouseConfig, generate_house

@@ -14,12 +14,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
-
 from aerrnav.datasets.episode import Episode, ObjectGoal, ViewPoint
 from aerrnav.datasets.furniture import HM3D_CATEGORIES
 from aerrnav.datasets.simulator import EmbeddedSim
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
 
 log = logging.getLogger(__name__)
 
@@ -127,27 +126,36 @@ def generate_episodes(sim: EmbeddedSim, config: EpisodeGenConfig, seed: int, sce
         per_goal = np.stack([graph.distance_field(g.nodes)[0] for g in goals])  # (G, N)
         fields[category] = (per_goal.min(axis=0), per_goal.argmin(axis=0))
 
+    # Start candidates per category and floor relation (True = inter-floor).
+    pools: dict[tuple[str, bool], NDArray[np.int64]] = {}
+    for category, (dist, nearest) in fields.items():
+        goal_floor = np.array([g.goal.floor if g.goal.floor is not None else -1 for g in by_category[category]])
+        ok = on_floor & np.isfinite(dist) & (dist >= config.min_geodesic_m) & (dist <= config.max_geodesic_m)
+        inter = node_floor != goal_floor[nearest]
+        pools[(category, True)] = np.flatnonzero(ok & inter)
+        pools[(category, False)] = np.flatnonzero(ok & ~inter)
+
     episodes: list[Episode] = []
     categories = sorted(by_category)
     want_inter = config.inter_floor_share if len(scene.floors) > 1 else None
     attempts = 0
     while len(episodes) < config.episodes_per_scene and attempts < 50 * config.episodes_per_scene:
         attempts += 1
-        category = categories[len(episodes) % len(categories)] if attempts < 20 * config.episodes_per_scene \
-            else categories[int(rng.integers(len(categories)))]
-        dist, nearest = fields[category]
-        goals = by_category[category]
-        goal_floor = np.array([goals[k].goal.floor if goals[k].goal.floor is not None else -1 for k in range(len(goals))])
-        ok = on_floor & np.isfinite(dist) & (dist >= config.min_geodesic_m) & (dist <= config.max_geodesic_m)
+        # Categories in turn (balanced); the floor relation the running share asks for takes
+        # precedence, so a category without such starts yields to the next one that has them.
+        turn = categories[len(episodes) % len(categories):] + categories[: len(episodes) % len(categories)]
+        relations = [True, False]
         if want_inter is not None:
             n_inter = sum(bool(e.inter_floor) for e in episodes)
             inter_wanted = n_inter < want_inter * (len(episodes) + 1) - 1e-9
-            inter = node_floor != goal_floor[nearest]
-            ok_rel = ok & (inter if inter_wanted else ~inter)
-            ok = ok_rel if ok_rel.any() else ok
-        candidates = np.flatnonzero(ok)
-        if candidates.size == 0:
-            continue
+            relations = [inter_wanted, not inter_wanted]
+        choice = next(((c, r) for r in relations for c in turn if pools[(c, r)].size), None)
+        if choice is None:
+            break
+        category = choice[0]
+        dist, nearest = fields[category]
+        goals = by_category[category]
+        candidates = pools[choice]
         node = int(rng.choice(candidates))
         start = graph.node_xyz[node]
         k = int(nearest[node])

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
-
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.navgraph import NavGraph
+from numpy.typing import NDArray
 
 
 class GoalDistance:

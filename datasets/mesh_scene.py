@@ -107,7 +107,11 @@ def load_scene(path: str | Path, sidecar: str | Path | None = None, up_axis: UpA
         if semantic_txt is not None:
             instances, colors_hex = read_semantic_txt(semantic_txt)
             semantics["instances"] = instances
-            semantics["metadata"] = {"source": mesh_path.name, "up_axis": axis, "semantic_colors_hex": colors_hex}
+            semantics["metadata"] = {
+                "source": mesh_path.name,
+                "up_axis": axis,
+                "semantic_colors_hex": colors_hex,
+            }
             log.info(
                 "%s: no sidecar; %d instances from %s, per-triangle ids unknown (all 0)",
                 mesh_path, len(instances), semantic_txt.name,
@@ -115,7 +119,9 @@ def load_scene(path: str | Path, sidecar: str | Path | None = None, up_axis: UpA
         else:
             semantics["metadata"] = {"source": mesh_path.name, "up_axis": axis}
             log.info(
-                "%s: no sidecar %s; all instance ids 0, no rooms, floors or stairs", mesh_path, sidecar_path.name
+                "%s: no sidecar %s; all instance ids 0, no rooms, floors or stairs",
+                mesh_path,
+                sidecar_path.name,
             )
     return Scene(
         name=mesh_path.stem,
@@ -136,12 +142,10 @@ def read_raw_mesh(path: Path) -> RawMesh:
     Open3D returns an empty mesh (and prints a warning) instead of raising for unreadable
     files, so any mesh without triangles is reported as a `SceneFileError`.
     """
+    reader = _read_legacy if path.suffix.lower() in _LEGACY_READER_SUFFIXES else _read_tensor
     try:
-        if path.suffix.lower() in _LEGACY_READER_SUFFIXES:
-            raw = _read_legacy(path)
-        else:
-            raw = _read_tensor(path)
-    except RuntimeError as err:  # Open3D raises only for some formats
+        raw = reader(path)
+    except (RuntimeError, IndexError, ValueError, OSError) as err:  # C++ exceptions (e.g. a bad OBJ)
         raise SceneFileError(f"{path}: Open3D could not read the mesh: {err}") from err
     n_vertices, n_triangles = raw.vertices.shape[0], raw.triangles.shape[0]
     if n_triangles == 0:
@@ -158,7 +162,7 @@ def read_raw_mesh(path: Path) -> RawMesh:
 def _read_legacy(path: Path) -> RawMesh:
     import open3d as o3d
 
-    mesh = o3d.io.read_triangle_mesh(str(path), enable_post_processing=False)
+    mesh = o3d.io.read_triangle_mesh(path, enable_post_processing=False)
     vertices = np.array(mesh.vertices, dtype=np.float64).reshape(-1, 3)
     triangles = np.array(mesh.triangles, dtype=np.int32).reshape(-1, 3)
     n = triangles.shape[0]
@@ -171,14 +175,16 @@ def _read_legacy(path: Path) -> RawMesh:
         ids = np.array(mesh.triangle_material_ids, dtype=np.int32).reshape(-1)
         raw.triangle_material_ids = ids if ids.shape[0] == n else np.zeros(n, dtype=np.int32)
         # The legacy reader flips textures vertically (for its OpenGL viewer): flip back.
-        raw.textures = [None if tex.is_empty() else np.flipud(np.asarray(tex)).copy() for tex in mesh.textures]
+        raw.textures = [
+            None if tex.is_empty() else np.flipud(np.asarray(tex)).copy() for tex in mesh.textures
+        ]
     return raw
 
 
 def _read_tensor(path: Path) -> RawMesh:
     import open3d as o3d
 
-    mesh = o3d.t.io.read_triangle_mesh(str(path), enable_post_processing=False)
+    mesh = o3d.t.io.read_triangle_mesh(path, enable_post_processing=False)
     if "positions" not in mesh.vertex or "indices" not in mesh.triangle:
         return RawMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int32))
     vertices = mesh.vertex.positions.numpy().astype(np.float64).reshape(-1, 3)
@@ -190,9 +196,15 @@ def _read_tensor(path: Path) -> RawMesh:
     if "colors" in mesh.vertex:
         colors = mesh.vertex.colors.numpy().reshape(-1, 3)
         raw.vertex_colors_01 = (
-            colors.astype(np.float64) / 255.0 if np.issubdtype(colors.dtype, np.integer) else colors.astype(np.float64)
+            colors.astype(np.float64) / 255.0
+            if np.issubdtype(colors.dtype, np.integer)
+            else colors.astype(np.float64)
         )
-    if "texture_uvs" in mesh.triangle and mesh.has_valid_material() and "albedo" in mesh.material.texture_maps:
+    if (
+        "texture_uvs" in mesh.triangle
+        and mesh.has_valid_material()
+        and "albedo" in mesh.material.texture_maps
+    ):
         raw.triangle_uvs = mesh.triangle.texture_uvs.numpy().astype(np.float64).reshape(n, 3, 2)
         raw.triangle_material_ids = np.zeros(n, dtype=np.int32)
         raw.textures = [np.array(mesh.material.texture_maps["albedo"].as_tensor().numpy())]
@@ -304,6 +316,8 @@ def read_semantic_txt(path: Path) -> tuple[dict[int, InstanceInfo], dict[str, st
             room_id = int(region)
         except ValueError as err:
             raise SceneFileError(f"{path}: line {line_no}: region: not an integer: {region!r}") from err
-        instances[int(instance_id)] = InstanceInfo(category.lower(), None, room_id, f"{category}_{instance_id}")
+        instances[int(instance_id)] = InstanceInfo(
+            category.lower(), None, room_id, f"{category}_{instance_id}"
+        )
         colors_hex[instance_id] = color_hex.upper()
     return instances, colors_hex

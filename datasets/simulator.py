@@ -16,14 +16,13 @@ import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
-
 from aerrnav.datasets.env import Action, AgentBody, Observation, Pose
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.navgraph import NavGraph, NavGraphConfig, build_navgraph
 from aerrnav.datasets.raycast import SceneRaycaster
 from aerrnav.datasets.scene import Scene
 from aerrnav.mapping3d.frames import T_world_cam_from_pose, intrinsics_from_hfov, wrap_angle_rad
+from pydantic import BaseModel, ConfigDict, Field
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from aerrnav.datasets.env import Action
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.navgraph import build_navgraph
