@@ -78,7 +78,11 @@ def _oracle(seed: int, houses: int, per_house: int, inter_share: float) -> dict[
     for k in range(houses):
         scene = generate_house(seed + k, HouseConfig(n_floors=(2, 3)))
         sim = EmbeddedSim(scene, sim_config)
-        episodes = generate_episodes(sim, EpisodeGenConfig(episodes_per_scene=per_house, inter_floor_share=inter_share),
+        # Ask each house for what keeps the running share on target: some houses have every
+        # goal category on every floor, so none of their episodes can be inter-floor.
+        n_inter = sum(bool(r.inter_floor) for r in results)
+        share = min(1.0, max(0.0, (inter_share * (len(results) + per_house) - n_inter) / per_house))
+        episodes = generate_episodes(sim, EpisodeGenConfig(episodes_per_scene=per_house, inter_floor_share=share),
                                      seed + k, f"{scene.name}.ply")
         agent = OracleAgent(sim.navgraph, sim_config.body, success_distance_m=0.1)
         results += [run_episode(sim, agent, e, 0.1).result for e in episodes]
