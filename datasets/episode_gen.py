@@ -49,20 +49,15 @@ class GoalIndex:
     nodes: NDArray[np.int64]
 
 
-def _instance_points(sim: EmbeddedSim, instance_id: int) -> NDArray[np.float64]:
-    scene = sim.scene
-    tri = scene.triangles[scene.triangle_instance_ids == instance_id]
-    return scene.vertices_world[np.unique(tri.ravel())]
-
-
 def goal_view_points(sim: EmbeddedSim, instance_id: int, config: EpisodeGenConfig,
                      rng: np.random.Generator) -> GoalIndex | None:
     """View points of one instance, or None when no walkable cell sees it."""
     scene, graph = sim.scene, sim.navgraph
     info = scene.instances[instance_id]
-    points = _instance_points(sim, instance_id)
-    if len(points) == 0:
+    tri = scene.triangles[scene.triangle_instance_ids == instance_id]
+    if len(tri) == 0:
         return None
+    points = scene.vertices_world[np.unique(tri.ravel())]
     lo, hi = points.min(axis=0), points.max(axis=0)
     xy = graph.node_xyz[:, :2]
     d_box = np.hypot(np.maximum(0, np.maximum(lo[0] - xy[:, 0], xy[:, 0] - hi[0])),
@@ -77,7 +72,6 @@ def goal_view_points(sim: EmbeddedSim, instance_id: int, config: EpisodeGenConfi
     if candidates.size == 0:
         return None
     # Visibility: rays from the camera to sample points on the object (triangle centroids).
-    tri = scene.triangles[scene.triangle_instance_ids == instance_id]
     centroids = scene.vertices_world[tri].mean(axis=1)
     samples = centroids[rng.choice(len(centroids), min(config.visibility_samples, len(centroids)), replace=False)]
     cams = graph.node_xyz[candidates] + np.array([0.0, 0.0, sim.config.body.camera_height_m])

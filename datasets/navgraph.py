@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from aerrnav.datasets.env import AgentBody
@@ -60,6 +60,7 @@ class NavGraph:
     node_xyz: NDArray[np.float64]
     graph: sparse.csr_matrix
     component: NDArray[np.int32]
+    _tree: cKDTree | None = field(default=None, init=False, repr=False)
 
     @property
     def n_nodes(self) -> int:
@@ -85,7 +86,7 @@ class NavGraph:
 
     def nearest_node(self, xyz: NDArray[np.float64], max_distance_m: float = 0.5) -> int:
         """Closest walkable node to a world point within `max_distance_m` (3D), or -1."""
-        if not hasattr(self, "_tree"):
+        if self._tree is None:
             self._tree = cKDTree(self.node_xyz)
         distance, index = self._tree.query(np.asarray(xyz, float), distance_upper_bound=max_distance_m)
         return int(index) if math.isfinite(distance) else -1
