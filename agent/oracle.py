@@ -28,12 +28,14 @@ class OracleAgent:
     name = "oracle"
 
     def __init__(self, navgraph: NavGraph, body: AgentBody, success_distance_m: float,
-                 heuristic_weight: float = 1.5, max_expansions: int = 300_000) -> None:
+                 heuristic_weight: float = 1.5, max_expansions: int = 300_000,
+                 state_cell_m: float = 0.05) -> None:
         self.navgraph = navgraph
         self.body = body
         self.success_distance_m = success_distance_m
         self.heuristic_weight = heuristic_weight
         self.max_expansions = max_expansions
+        self.state_cell_m = state_cell_m
         self.goal: GoalDistance | None = None
         self._plan: list[Action] = []
         self._expected: list[tuple[float, float, float]] = []
@@ -57,11 +59,21 @@ class OracleAgent:
         assert self.goal is not None, "reset() first"
         n_headings = round(360.0 / self.body.turn_angle_deg)
         step = self.body.forward_step_m
-        per_step = math.hypot(step, self.body.max_climb_m)  # most a forward step can shorten the geodesic
+        # Heuristic in steps: geodesic / step length. It overestimates a little on stairs (a step
+        # there shortens the 3D geodesic by up to hypot(step, climb)); with the weight this is a
+        # mildly greedy A* whose plans stay near-optimal (SPL ≈ 0.98) and which finishes on
+        # routes across three floors, where an admissible heuristic expands millions of states.
+        per_step = step
         goal = self.goal
 
+        # Poses closer than a state cell with the same heading count as one search state: the
+        # lattice of reachable positions is nearly continuous, and without merging the search
+        # drowns in near-duplicates on long routes. The plan stays exact: each state keeps the
+        # true position it was first reached at, and moves are re-simulated from it.
+        cell = self.state_cell_m
+
         def key(p: tuple[float, float, float], k: int) -> tuple[int, int, int]:
-            return round(p[0] * 1000), round(p[1] * 1000), k % n_headings
+            return math.floor(p[0] / cell), math.floor(p[1] / cell), k % n_headings
 
         def h(p: tuple[float, float, float]) -> float:
             return goal.at(np.array(p)) / per_step

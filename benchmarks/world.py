@@ -17,6 +17,11 @@ import time
 import numpy as np
 
 
+def _polygon_area(polygon_xy) -> float:
+    xy = np.asarray(polygon_xy, float)
+    return 0.5 * abs(float(np.dot(xy[:, 0], np.roll(xy[:, 1], -1)) - np.dot(xy[:, 1], np.roll(xy[:, 0], -1))))
+
+
 def _step_vs_cast(seed: int, steps: int) -> dict[str, float]:
     import open3d as o3d
     from aerrnav.datasets.env import Action
@@ -27,8 +32,12 @@ def _step_vs_cast(seed: int, steps: int) -> dict[str, float]:
     scene = generate_house(seed, HouseConfig(n_floors=(2, 2)))
     sim = EmbeddedSim(scene)
     graph = sim.navgraph
-    main = np.argmax(np.bincount(graph.component))
-    start = graph.node_xyz[np.flatnonzero(graph.component == main)[0]]
+    # Start inside, on the ground floor (the roof is walkable too): the walkable node nearest
+    # the centre of the largest ground-floor room.
+    room = max((r for r in scene.rooms if r.floor == 0), key=lambda r: _polygon_area(r.polygon_xy))
+    centre = np.mean(np.array(room.polygon_xy), axis=0)
+    on_floor = np.flatnonzero(np.abs(graph.node_xyz[:, 2] - scene.floors[0].z_m) < 0.05)
+    start = graph.node_xyz[on_floor[np.argmin(np.linalg.norm(graph.node_xyz[on_floor, :2] - centre, axis=1))]]
     sim.reset(Episode("bench", scene.name, tuple(start), 0.0, "chair", (), 0.0, 0.0))
     rng = np.random.default_rng(seed)
     step_s, cast_s = [], []
