@@ -18,6 +18,7 @@ doors reachable from each other.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from dataclasses import dataclass, field
@@ -150,8 +151,8 @@ def _subtract_rects(outer: tuple[float, float, float, float], holes: list[tuple[
     ys = sorted({outer[1], outer[3], *(min(max(h[1], outer[1]), outer[3]) for h in holes),
                  *(min(max(h[3], outer[1]), outer[3]) for h in holes)})
     out = []
-    for x0, x1 in zip(xs[:-1], xs[1:], strict=True):
-        for y0, y1 in zip(ys[:-1], ys[1:], strict=True):
+    for x0, x1 in itertools.pairwise(xs):
+        for y0, y1 in itertools.pairwise(ys):
             cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
             if x1 - x0 > 1e-6 and y1 - y0 > 1e-6 and not any(h[0] < cx < h[2] and h[1] < cy < h[3] for h in holes):
                 out.append((x0, y0, x1, y1))

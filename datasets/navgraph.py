@@ -260,7 +260,7 @@ def build_navgraph(scene: Scene, body: AgentBody | None = None, config: NavGraph
                          o3d.core.Tensor(scene.triangles.astype(np.uint32)))
     lo, hi = scene.bounds_world()
     origin_xy = lo[:2] - cell
-    shape = (int(math.ceil((hi[0] - origin_xy[0]) / cell)) + 1, int(math.ceil((hi[1] - origin_xy[1]) / cell)) + 1)
+    shape = (math.ceil((hi[0] - origin_xy[0]) / cell) + 1, math.ceil((hi[1] - origin_xy[1]) / cell) + 1)
     v = scene.vertices_world[scene.triangles]
     normals = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
     normals_z = normals[:, 2] / np.maximum(np.linalg.norm(normals, axis=1), 1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -57,7 +58,7 @@ def test_agent_walks_up_and_down_a_staircase() -> None:
         obs = sim.step(Action.MOVE_FORWARD)
         heights.append(obs.pose.xyz_world[2])
     assert max(heights) == pytest.approx(STOREY_M, abs=1e-3)
-    assert all(b >= a - 1e-6 for a, b in zip(heights, heights[1:], strict=False))  # never falls back
+    assert all(b >= a - 1e-6 for a, b in itertools.pairwise(heights))  # never falls back
     assert max(np.diff([0.0, *heights])) <= sim.config.body.max_climb_m + 1e-6
     for _ in range(6):
         sim.step(Action.TURN_LEFT)
