@@ -1,0 +1,275 @@
+"""Geometric stair detection on the up-facing surface grid (no semantics).
+
+Between two floor levels (or above the highest / below the lowest, up to a storey), each
+cell's dominant up-facing surface height is taken; neighbouring cells join when their
+heights differ by at most a riser. A joined region is a staircase when its heights form
+at least `min_treads` distinct treads with a regular rise inside `rise_range_m`, its tread
+centroids advance by a tread run (`run_range_m`, at most `max_landings` longer moves across
+landings), its treads are at least `min_width_m` wide, and its first tread is one riser
+above the lower floor or its last one riser below the upper floor. Shelves (stacked at the
+same cells), beds and tables (one level) and a single threshold step (one tread) fail
+these tests. Works for straight, L and U staircases, seen from below or from above.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from aerrnav.mapping3d.floors import FloorLevel
+from aerrnav.mapping3d.surfaces import SurfaceGrid
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+from scipy import sparse
+from scipy.sparse import csgraph
+
+
+class StairConfig(BaseModel):
+    """Thresholds of the stair test."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    rise_range_m: tuple[float, float] = Field(default=(0.10, 0.24), description="Riser height range (m).")
+    run_range_m: tuple[float, float] = Field(
+        default=(0.15, 0.5), description="Distance between consecutive tread centroids (m); treads are 0.20–0.40 m."
+    )
+    max_landing_move_m: float = Field(default=1.6, gt=0, description="Longest centroid move across a landing (m).")
+    max_landings: int = Field(default=2, ge=0, description="Centroid moves allowed outside run_range_m.")
+    min_treads: int = Field(default=3, ge=2, description="Distinct treads (landings included) a staircase needs.")
+    min_width_m: float = Field(default=0.6, gt=0, description="Median tread width a staircase needs (m).")
+    max_missing_treads: int = Field(default=2, ge=0, description="Treads that may be unseen between seen ones.")
+    max_rise_std_m: float = Field(default=0.035, ge=0, description="Largest spread of the risers (m).")
+    tread_gap_m: float = Field(default=0.06, gt=0, description="Heights further apart than this are different treads (m).")
+    min_cells_per_tread: int = Field(default=3, ge=1, description="Cells a tread needs to count.")
+    min_points_per_cell: int = Field(default=1, ge=1, description="Up-facing points a cell needs.")
+    floor_margin_m: float = Field(default=0.06, ge=0, description="Band around each floor level left out (m).")
+    max_storey_m: float = Field(default=3.5, gt=0, description="Height searched above the top / below the bottom floor (m).")
+    entry_offset_m: float = Field(default=0.5, ge=0, description="Entry point distance beyond the first / last tread (m).")
+
+
+@dataclass(frozen=True)
+class StairDetection:
+    """A staircase found between `lower_floor_id` and `upper_floor_id` (None: a floor not seen yet).
+
+    Entry points are on the floors, `entry_offset_m` beyond the first / last tread (None
+    when that end was not seen); `*_yaw_rad` is the walking direction up the stairs there.
+    """
+
+    lower_floor_id: int | None
+    upper_floor_id: int | None
+    footprint_xy_m: NDArray[np.float64]  # (K, 2) convex polygon, counter-clockwise
+    cells_ij: NDArray[np.int64]  # (M, 2) cells of the surface grid
+    bottom_entry_xyz_m: tuple[float, float, float] | None
+    top_entry_xyz_m: tuple[float, float, float] | None
+    bottom_yaw_rad: float
+    top_yaw_rad: float
+    rise_m: float
+    run_m: float
+    n_treads: int
+    z_range_m: tuple[float, float]
+    confidence: float
+
+    def direction_from(self, floor_id: int) -> str:
+        """'up' seen from the lower floor, 'down' from the upper one, '' otherwise."""
+        return "up" if floor_id == self.lower_floor_id else "down" if floor_id == self.upper_floor_id else ""
+
+    def entry_from(self, floor_id: int) -> tuple[float, float, float] | None:
+        """Where to step onto the stairs from a floor (the stair frontier)."""
+        return self.bottom_entry_xyz_m if floor_id == self.lower_floor_id else (
+            self.top_entry_xyz_m if floor_id == self.upper_floor_id else None)
+
+    @property
+    def center_xy_m(self) -> NDArray[np.float64]:
+        return np.asarray(self.footprint_xy_m.mean(axis=0))
+
+
+def detect_stairs(surfaces: SurfaceGrid, floors: list[FloorLevel], config: StairConfig | None = None,
+                  window_ij: tuple[int, int, int, int] | None = None) -> list[StairDetection]:
+    """Staircases in the surface grid (or in a window (i0, i1, j0, j1) of it) between the given floors."""
+    config = config or StairConfig()
+    if not floors:
+        return []
+    ordered = sorted(floors, key=lambda f: f.z_m)
+    gaps: list[tuple[FloorLevel | None, FloorLevel | None]] = [(None, ordered[0])]
+    gaps += [*list(itertools.pairwise(ordered)), (ordered[-1], None)]
+    i0, i1, j0, j1 = window_ij or (0, surfaces.frame.shape[0], 0, surfaces.frame.shape[1])
+    found: list[StairDetection] = []
+    for lower, upper in gaps:
+        z_lo = lower.z_m if lower else upper.z_m - config.max_storey_m  # type: ignore[union-attr]
+        z_hi = upper.z_m if upper else lower.z_m + config.max_storey_m  # type: ignore[union-attr]
+        height_m, valid = _dominant_heights(surfaces, (i0, i1, j0, j1), z_lo + config.floor_margin_m,
+                                            z_hi - config.floor_margin_m, config)
+        for cells in _regions(height_m, valid, config.rise_range_m[1] + 0.02):
+            detection = _test_region(surfaces, cells + np.array([i0, j0]), height_m[cells[:, 0], cells[:, 1]],
+                                     lower, upper, config)
+            if detection is not None:
+                found.append(detection)
+    return found
+
+
+def _dominant_heights(surfaces: SurfaceGrid, window: tuple[int, int, int, int], z_from: float, z_to: float,
+                      config: StairConfig) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Per cell of the window, the height (m) of its best-supported surface in (z_from, z_to)."""
+    i0, i1, j0, j1 = window
+    k0 = max(0, int(surfaces.bin_of(z_from)) + 1)
+    k1 = min(surfaces.n_z, int(surfaces.bin_of(z_to)))
+    if k1 <= k0:
+        shape = (i1 - i0, j1 - j0)
+        return np.zeros(shape), np.zeros(shape, bool)
+    band = surfaces.counts[i0:i1, j0:j1, k0:k1]
+    best = band.argmax(axis=2)
+    support = np.take_along_axis(band, best[..., None], axis=2)[..., 0]
+    # Refine within ±1 bin by counts, so a tread on a bin boundary gets one height.
+    n_bins = band.shape[2]
+    below = np.take_along_axis(band, np.maximum(best - 1, 0)[..., None], axis=2)[..., 0] * (best > 0)
+    above = np.take_along_axis(band, np.minimum(best + 1, n_bins - 1)[..., None], axis=2)[..., 0] * (best < n_bins - 1)
+    below, above = below.astype(np.float64), above.astype(np.float64)
+    offset = (above - below) / np.maximum(below + above + support, 1.0)
+    height = surfaces.z_of_bin(k0 + best) + offset * surfaces.z_bin_m
+    return height, support >= config.min_points_per_cell
+
+
+def _regions(height_m: NDArray[np.float64], valid: NDArray[np.bool_], max_dz_m: float) -> list[NDArray[np.int64]]:
+    """Cells (M, 2) of each 4-connected region whose neighbours differ in height by ≤ max_dz_m."""
+    index = np.full(valid.shape, -1, np.int64)
+    cells = np.argwhere(valid)
+    if cells.shape[0] == 0:
+        return []
+    index[valid] = np.arange(cells.shape[0])
+    rows, cols = [], []
+    for di, dj in ((1, 0), (0, 1)):
+        a = valid[: valid.shape[0] - di, : valid.shape[1] - dj] & valid[di:, dj:]
+        dz = np.abs(height_m[: valid.shape[0] - di, : valid.shape[1] - dj] - height_m[di:, dj:])
+        a &= dz <= max_dz_m
+        rows.append(index[: valid.shape[0] - di, : valid.shape[1] - dj][a])
+        cols.append(index[di:, dj:][a])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = sparse.coo_matrix((np.ones(r.size), (r, c)), shape=(cells.shape[0],) * 2)
+    _, labels = csgraph.connected_components(graph, directed=False)
+    order = np.argsort(labels, kind="stable")
+    splits = np.flatnonzero(np.diff(labels[order])) + 1
+    return [cells[group] for group in np.split(order, splits)]
+
+
+def _tread_levels(heights_m: NDArray[np.float64], gap_m: float, min_cells: int) -> list[NDArray[np.int64]]:
+    """Indices of the cells of each tread, lowest first: heights split where they jump by > gap_m."""
+    order = np.argsort(heights_m, kind="stable")
+    splits = np.flatnonzero(np.diff(heights_m[order]) > gap_m) + 1
+    return [group for group in np.split(order, splits) if group.size >= min_cells]
+
+
+def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: NDArray[np.float64],
+                 lower: FloorLevel | None, upper: FloorLevel | None, config: StairConfig) -> StairDetection | None:
+    """The stair test of the module docstring on one region; a detection or None."""
+    if cells_ij.shape[0] < config.min_treads * config.min_cells_per_tread:
+        return None
+    treads = _tread_levels(heights_m, config.tread_gap_m, config.min_cells_per_tread)
+    if len(treads) < config.min_treads:
+        return None
+    z = np.array([heights_m[t].mean() for t in treads])
+    # Risers: one median rise in range; a tread not seen (partial views) shows as a double rise.
+    steps = np.diff(z)
+    r_lo, r_hi = config.rise_range_m
+    rise = float(np.median(steps))
+    if not r_lo <= rise <= r_hi:
+        return None
+    multiple = np.round(steps / rise)
+    if multiple.min() < 1 or multiple.max() > 2 or (multiple == 2).sum() > config.max_missing_treads:
+        return None
+    rises = steps / multiple
+    if rises.std() > config.max_rise_std_m or np.abs(rises - rise).max() > 0.5 * (r_hi - r_lo):
+        return None
+    rise = float(rises.mean())
+    tol = 0.5 * (r_hi - r_lo)
+    bottom_seen = lower is not None and abs((z[0] - lower.z_m) - rise) <= tol
+    top_seen = upper is not None and abs((upper.z_m - z[-1]) - rise) <= tol
+    if not (bottom_seen or top_seen):
+        return None
+    xy = surfaces.frame.xy_from_ij(cells_ij[:, 0], cells_ij[:, 1])
+    centroids = np.array([xy[t].mean(axis=0) for t in treads])
+    moves = np.linalg.norm(np.diff(centroids, axis=0), axis=1) / multiple
+    long_moves = (moves < config.run_range_m[0]) | (moves > config.run_range_m[1])
+    if long_moves.sum() > config.max_landings or moves.max() > config.max_landing_move_m or long_moves.all():
+        return None
+    run = float(np.median(moves[~long_moves]))
+    widths = []
+    for k, t in enumerate(treads):
+        direction = centroids[min(k + 1, len(treads) - 1)] - centroids[max(k - 1, 0)]
+        across = np.array([-direction[1], direction[0]]) / max(np.linalg.norm(direction), 1e-9)
+        proj = xy[t] @ across
+        widths.append(float(proj.max() - proj.min()) + surfaces.frame.cell_m)
+    if float(np.median(widths)) < config.min_width_m:
+        return None
+    # The end treads share their height with what borders the flight (wall tops beside the
+    # stairwell, a low shelf at the foot): place the ends from the next-inner tread instead.
+    first, d_bottom = _end_anchor(centroids, long_moves, run)
+    last, d_top = _end_anchor(centroids[::-1], long_moves[::-1], run)
+    d_top = -d_top
+    reach = 0.5 * run + config.entry_offset_m
+    bottom = top = None
+    if bottom_seen and lower is not None:
+        p = first - reach * d_bottom
+        bottom = (float(p[0]), float(p[1]), float(lower.z_m))
+    if top_seen and upper is not None:
+        p = last + reach * d_top
+        top = (float(p[0]), float(p[1]), float(upper.z_m))
+    expected = (upper.z_m - lower.z_m) / rise - 1.0 if lower is not None and upper is not None else len(treads)
+    regularity = max(0.0, 1.0 - rises.std() / max(config.max_rise_std_m, 1e-9) * 0.5)
+    confidence = float(min(1.0, len(treads) / max(expected, 1.0)) * regularity)
+    n_treads = len(treads) + int((multiple - 1).sum())
+    return StairDetection(
+        lower_floor_id=lower.floor_id if lower else None, upper_floor_id=upper.floor_id if upper else None,
+        footprint_xy_m=_hull(xy, surfaces.frame.cell_m), cells_ij=cells_ij,
+        bottom_entry_xyz_m=bottom, top_entry_xyz_m=top,
+        bottom_yaw_rad=math.atan2(d_bottom[1], d_bottom[0]), top_yaw_rad=math.atan2(d_top[1], d_top[0]),
+        rise_m=rise, run_m=run, n_treads=n_treads, z_range_m=(float(z[0]), float(z[-1])), confidence=confidence,
+    )
+
+
+def _end_anchor(centroids: NDArray[np.float64], long_moves: NDArray[np.bool_],
+                run_m: float, max_treads: int = 6) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Centre of the first tread and the walking direction there, from the treads after it.
+
+    A line is fitted (principal axis) through the centroids of treads 1… up to the first
+    landing; the first tread is put one run before tread 1 on it. Partly seen treads and
+    what borders the flight move single centroids; the fit averages that out. With fewer
+    than two such treads the first tread's own centroid is used.
+    """
+    n = 1
+    while n < min(len(centroids) - 1, max_treads) and not long_moves[n]:
+        n += 1
+    inner = centroids[1 : n + 1]
+    if inner.shape[0] < 2:
+        return centroids[0], _unit(centroids[1] - centroids[0])
+    mean = inner.mean(axis=0)
+    _, _, vt = np.linalg.svd(inner - mean)
+    direction = vt[0] if np.dot(vt[0], inner[-1] - inner[0]) > 0 else -vt[0]
+    along = (inner[0] - mean) @ direction
+    return mean + (along - run_m) * direction, direction
+
+
+def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    return v / max(float(np.linalg.norm(v)), 1e-9)
+
+
+def _hull(xy: NDArray[np.float64], cell_m: float) -> NDArray[np.float64]:
+    """Convex hull (counter-clockwise) of the cells' squares."""
+    h = 0.5 * cell_m
+    corners = (xy[:, None, :] + np.array([[-h, -h], [h, -h], [h, h], [-h, h]])[None]).reshape(-1, 2)
+    hull = cv2.convexHull(corners.astype(np.float32), clockwise=False)[:, 0, :]
+    return hull.astype(np.float64)
+
+
+def stair_mask(detection: StairDetection, frame_cells: tuple[int, int], surface_cell_m: float,
+               layer_cell_m: float) -> NDArray[np.bool_]:
+    """The detection's cells painted on a finer layer grid of the same origin (shape `frame_cells`)."""
+    mask = np.zeros(frame_cells, bool)
+    scale = surface_cell_m / layer_cell_m
+    for i, j in detection.cells_ij:
+        a0, a1 = round(i * scale), round((i + 1) * scale)
+        b0, b1 = round(j * scale), round((j + 1) * scale)
+        mask[a0:a1, b0:b1] = True
+    return mask
