@@ -63,6 +63,19 @@ def find_levels(area_m2: NDArray[np.float64], z_of_peak: NDArray[np.float64], bi
     return levels
 
 
+def levels_from_surfaces(area_m2: NDArray[np.float64], z_sum_m: NDArray[np.float64], z_points: NDArray[np.float64],
+                         z_of_bin_m: NDArray[np.float64], bin_m: float, config: FloorConfig) -> list[tuple[float, float]]:
+    """Floor levels from a surface grid's per-bin area, height sums and point counts.
+
+    Each candidate level's height is the mean height of the points in its peak window.
+    """
+    w = config.peak_window_bins
+    z_sum = uniform_filter1d(z_sum_m, w, mode="constant")
+    n = uniform_filter1d(z_points, w, mode="constant")
+    z_peak = np.where(n > 0, z_sum / np.maximum(n, 1e-12), z_of_bin_m)
+    return find_levels(area_m2, z_peak, bin_m, config)
+
+
 class FloorRegistry:
     """The floors found so far, with stable ids; re-estimated as the map grows."""
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from aerrnav.mapping3d.doors import DoorConfig, DoorDetection, detect_doors, merge_doors
-from aerrnav.mapping3d.floors import FloorConfig, FloorLevel, FloorRegistry, find_levels
+from aerrnav.mapping3d.floors import FloorConfig, FloorLevel, FloorRegistry, levels_from_surfaces
 from aerrnav.mapping3d.frame_check import check_frame
 from aerrnav.mapping3d.grid import GridFrame
 from aerrnav.mapping3d.layers import FloorMap, LayerConfig, hfov_rad_from_K
@@ -26,7 +26,6 @@ from aerrnav.mapping3d.surfaces import SurfaceGrid
 from aerrnav.mapping3d.tsdf import TsdfConfig, TsdfFusion
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.ndimage import uniform_filter1d
 
 log = logging.getLogger(__name__)
 
@@ -149,11 +148,8 @@ class Mapper:
     def _update_floors(self) -> list[FloorLevel]:
         assert self.surfaces is not None and self.map is not None
         s = self.surfaces
-        w = self.config.floors.peak_window_bins
-        z_sum = uniform_filter1d(s.z_sum_m, w, mode="constant")
-        n = uniform_filter1d(s.z_points, w, mode="constant")
-        z_peak = np.where(n > 0, z_sum / np.maximum(n, 1e-12), s.z_of_bin(np.arange(s.n_z)))
-        levels = find_levels(s.area_m2, z_peak, s.z_bin_m, self.config.floors)
+        levels = levels_from_surfaces(s.area_m2, s.z_sum_m, s.z_points, s.z_of_bin(np.arange(s.n_z)), s.z_bin_m,
+                                      self.config.floors)
         new = self.floor_registry.update(levels)
         for floor in self.floor_registry.floors:
             if floor.floor_id in self.map:

@@ -122,30 +122,31 @@ def _dominant_heights(surfaces: SurfaceGrid, window: tuple[int, int, int, int], 
     band = surfaces.counts[i0:i1, j0:j1, k0:k1]
     best = band.argmax(axis=2)
     support = np.take_along_axis(band, best[..., None], axis=2)[..., 0]
-    # Refine within ±1 bin by counts, so a tread on a bin boundary gets one height.
-    n_bins = band.shape[2]
-    below = np.take_along_axis(band, np.maximum(best - 1, 0)[..., None], axis=2)[..., 0] * (best > 0)
-    above = np.take_along_axis(band, np.minimum(best + 1, n_bins - 1)[..., None], axis=2)[..., 0] * (best < n_bins - 1)
-    below, above = below.astype(np.float64), above.astype(np.float64)
-    offset = (above - below) / np.maximum(below + above + support, 1.0)
-    height = surfaces.z_of_bin(k0 + best) + offset * surfaces.z_bin_m
+    ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
+    height = surfaces.voxel_z(ii, jj, k0 + best)
     return height, support >= config.min_points_per_cell
 
 
+# Half of the 5 × 5 neighbourhood: cells up to two apart join, bridging the one-cell gap
+# that the nosing's occlusion leaves between treads seen from above.
+_OFFSETS = tuple((di, dj) for di in range(0, 3) for dj in range(-2, 3) if (di, dj) > (0, 0))
+
+
 def _regions(height_m: NDArray[np.float64], valid: NDArray[np.bool_], max_dz_m: float) -> list[NDArray[np.int64]]:
-    """Cells (M, 2) of each 4-connected region whose neighbours differ in height by ≤ max_dz_m."""
+    """Cells (M, 2) of each region: cells up to two apart join when their heights differ by ≤ max_dz_m."""
     index = np.full(valid.shape, -1, np.int64)
     cells = np.argwhere(valid)
     if cells.shape[0] == 0:
         return []
     index[valid] = np.arange(cells.shape[0])
     rows, cols = [], []
-    for di, dj in ((1, 0), (0, 1)):
-        a = valid[: valid.shape[0] - di, : valid.shape[1] - dj] & valid[di:, dj:]
-        dz = np.abs(height_m[: valid.shape[0] - di, : valid.shape[1] - dj] - height_m[di:, dj:])
-        a &= dz <= max_dz_m
-        rows.append(index[: valid.shape[0] - di, : valid.shape[1] - dj][a])
-        cols.append(index[di:, dj:][a])
+    n_i, n_j = valid.shape
+    for di, dj in _OFFSETS:
+        a_src = (slice(0, n_i - di), slice(max(0, -dj), n_j - max(0, dj)))
+        a_dst = (slice(di, n_i), slice(max(0, dj), n_j - max(0, -dj)))
+        a = valid[a_src] & valid[a_dst] & (np.abs(height_m[a_src] - height_m[a_dst]) <= max_dz_m)
+        rows.append(index[a_src][a])
+        cols.append(index[a_dst][a])
     r, c = np.concatenate(rows), np.concatenate(cols)
     graph = sparse.coo_matrix((np.ones(r.size), (r, c)), shape=(cells.shape[0],) * 2)
     _, labels = csgraph.connected_components(graph, directed=False)
@@ -189,6 +190,7 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     if not (bottom_seen or top_seen):
         return None
     xy = surfaces.frame.xy_from_ij(cells_ij[:, 0], cells_ij[:, 1])
+    treads = _trim_end_treads(treads, xy, config)
     centroids = np.array([xy[t].mean(axis=0) for t in treads])
     moves = np.linalg.norm(np.diff(centroids, axis=0), axis=1) / multiple
     long_moves = (moves < config.run_range_m[0]) | (moves > config.run_range_m[1])
@@ -227,6 +229,34 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
         bottom_yaw_rad=math.atan2(d_bottom[1], d_bottom[0]), top_yaw_rad=math.atan2(d_top[1], d_top[0]),
         rise_m=rise, run_m=run, n_treads=n_treads, z_range_m=(float(z[0]), float(z[-1])), confidence=confidence,
     )
+
+
+def _trim_end_treads(treads: list[NDArray[np.int64]], xy: NDArray[np.float64],
+                     config: StairConfig) -> list[NDArray[np.int64]]:
+    """Cut the end treads down to the flight's continuation.
+
+    The first and last treads share their height with what borders the flight (the tops of
+    walls reaching up to the stairwell, a low plinth at the foot), which can join them to far
+    away cells. An end tread much larger than the others keeps only the cells within the
+    next tread's lateral extent and within two runs of it along the flight.
+    """
+    if len(treads) < 3:
+        return treads
+    typical = float(np.median([t.size for t in treads[1:-1]]))
+    out = list(treads)
+    for end, inner, next_inner in ((0, 1, 2), (-1, -2, -3)):
+        if out[end].size <= 3 * typical:
+            continue
+        c_inner, c_next = xy[treads[inner]].mean(axis=0), xy[treads[next_inner]].mean(axis=0)
+        direction = _unit(c_inner - c_next)  # pointing from the flight toward this end
+        across = np.array([-direction[1], direction[0]])
+        lateral = xy[treads[inner]] @ across
+        cand = xy[out[end]]
+        along = (cand - c_inner) @ direction
+        side = cand @ across
+        keep = (along > 0) & (along <= 2 * config.run_range_m[1]) & (side >= lateral.min() - 0.1) & (side <= lateral.max() + 0.1)
+        out[end] = out[end][keep]
+    return [t for t in out if t.size >= config.min_cells_per_tread]
 
 
 def _end_anchor(centroids: NDArray[np.float64], long_moves: NDArray[np.bool_],

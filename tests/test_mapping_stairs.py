@@ -1,0 +1,117 @@
+"""Floors and geometric stairs on synthetic staircases, clutter and rendered views."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from aerrnav.datasets.env import Pose
+from aerrnav.datasets.simulator import EmbeddedSim, SimConfig
+from aerrnav.mapping3d.floors import FloorConfig, FloorRegistry, levels_from_surfaces
+from aerrnav.mapping3d.grid import GridFrame
+from aerrnav.mapping3d.mapper import Mapper
+from aerrnav.mapping3d.stairs import StairConfig, detect_stairs
+from aerrnav.mapping3d.surfaces import SurfaceGrid
+
+from tests.synthetic import STOREY_M, clutter_scene, staircase_scene, visible_up_facing_points
+
+
+def _map_points(points: np.ndarray):
+    centre = 0.5 * (points[:, :2].min(axis=0) + points[:, :2].max(axis=0))
+    surfaces = SurfaceGrid(GridFrame.centred(centre, 16.0, 0.1), -2.0, 8.0, 0.05)
+    surfaces.add(points)
+    registry = FloorRegistry(FloorConfig())
+    levels = levels_from_surfaces(surfaces.area_m2, surfaces.z_sum_m, surfaces.z_points,
+                                  surfaces.z_of_bin(np.arange(surfaces.n_z)), surfaces.z_bin_m, registry.config)
+    registry.update(sorted(levels))
+    return surfaces, registry
+
+
+def _floor_id_at(registry: FloorRegistry, z_m: float) -> int:
+    return min(registry.floors, key=lambda f: abs(f.z_m - z_m)).floor_id
+
+
+@pytest.mark.parametrize("kind", ["straight", "L", "U"])
+@pytest.mark.parametrize("riser_m", [0.15, 0.18, 0.2])
+def test_staircases_found_with_floors_and_entries(kind: str, riser_m: float) -> None:
+    scene = staircase_scene(kind, riser_m=riser_m, tread_m=0.28)
+    surfaces, registry = _map_points(visible_up_facing_points(scene))
+    truth = scene.stairs[0]
+    found = detect_stairs(surfaces, registry.floors, StairConfig())
+    assert len(found) == 1, [(s.lower_floor_id, s.upper_floor_id, s.n_treads) for s in found]
+    stair = found[0]
+    assert stair.lower_floor_id == _floor_id_at(registry, 0.0)
+    assert stair.upper_floor_id == _floor_id_at(registry, STOREY_M)
+    assert stair.bottom_entry_xyz_m is not None and stair.top_entry_xyz_m is not None
+    assert np.linalg.norm(np.subtract(stair.bottom_entry_xyz_m, truth.bottom_entry_xyz)) < 0.3
+    assert np.linalg.norm(np.subtract(stair.top_entry_xyz_m, truth.top_entry_xyz)) < 0.3
+    assert stair.rise_m == pytest.approx(truth.riser_m, abs=0.02)
+    assert stair.direction_from(stair.lower_floor_id) == "up"
+    assert stair.direction_from(stair.upper_floor_id) == "down"
+
+
+def test_two_slabs_give_two_floors() -> None:
+    surfaces, registry = _map_points(visible_up_facing_points(staircase_scene(with_stairs=False)))
+    levels = sorted(f.z_m for f in registry.floors)
+    assert levels == pytest.approx([0.0, STOREY_M], abs=0.03)
+    assert detect_stairs(surfaces, registry.floors) == []
+
+
+@pytest.mark.parametrize("items", [("shelf",), ("step",), ("bed",), ("table",), ("sofa",), ("boxes",),
+                                   ("shelf", "step", "bed", "table", "sofa", "boxes")])
+@pytest.mark.parametrize("two_storeys", [False, True])
+def test_no_false_stairs_from_furniture(items: tuple[str, ...], two_storeys: bool) -> None:
+    surfaces, registry = _map_points(visible_up_facing_points(clutter_scene(items, two_storeys)))
+    assert len(registry.floors) == (2 if two_storeys else 1)
+    assert detect_stairs(surfaces, registry.floors) == []
+
+
+def _views(sim: EmbeddedSim, xy: tuple[float, float], z: float, yaw: float, pitch_deg: float, n: int = 3):
+    for k in range(n):
+        pose = Pose((xy[0], xy[1], z), yaw + math.radians(15.0 * (k - n // 2)), math.radians(pitch_deg))
+        yield sim.render_pose(pose)
+
+
+def test_mapper_sees_stairs_from_below_and_from_above() -> None:
+    scene = staircase_scene("straight", riser_m=0.175)
+    truth = scene.stairs[0]
+    sim = EmbeddedSim(scene, SimConfig(width_px=320, height_px=240))
+    bottom, top = np.array(truth.bottom_entry_xyz), np.array(truth.top_entry_xyz)
+    up_yaw = math.atan2(*(top[:2] - bottom[:2])[::-1])
+
+    below = Mapper()
+    for pitch_deg in (0.0, -30.0):  # at the foot of the stairs, level and looking down
+        for obs in _views(sim, (bottom[0], bottom[1] - 0.3), 0.0, up_yaw, pitch_deg):
+            below.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
+    stairs = below.stairs_from(below.floor_id)
+    assert len(stairs) == 1 and stairs[0].direction_from(below.floor_id) == "up"
+    assert np.linalg.norm(np.subtract(stairs[0].bottom_entry_xyz_m, truth.bottom_entry_xyz)) < 0.3
+
+    above = Mapper()  # on the upper floor at the head of the stairs, looking down the flight
+    for obs in _views(sim, (top[0], top[1] + 0.3), STOREY_M, up_yaw + math.pi, -30.0):
+        above.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
+    stairs = above.stairs_from(above.floor_id)
+    assert len(stairs) == 1 and stairs[0].direction_from(above.floor_id) == "down"
+    assert np.linalg.norm(np.subtract(stairs[0].top_entry_xyz_m, truth.top_entry_xyz)) < 0.3
+
+
+def test_empty_nan_and_malformed_frames() -> None:
+    from aerrnav.mapping3d.frame_check import FrameError
+
+    mapper = Mapper()
+    K = np.array([[100.0, 0, 80], [0, 100.0, 60], [0, 0, 1]])
+    T = np.eye(4)
+    update = mapper.step(np.zeros((120, 160), np.float32), K, T)
+    assert not update.used and mapper.frames_skipped == 1
+    update = mapper.step(np.full((120, 160), np.nan, np.float32), K, T)
+    assert not update.used and mapper.nonfinite_pixels == 120 * 160
+    depth = np.full((120, 160), 2.0, np.float32)
+    depth[::7] = np.inf
+    assert mapper.step(depth, K, T).used
+    with pytest.raises(FrameError, match="depth_m"):
+        mapper.step(np.zeros((120,), np.float32), K, T)
+    with pytest.raises(FrameError, match="rgb"):
+        mapper.step(depth, K, T, rgb=np.zeros((10, 10, 3), np.uint8))
+    with pytest.raises(FrameError, match="T_world_cam"):
+        mapper.step(depth, K, np.full((4, 4), np.nan))
