@@ -113,7 +113,7 @@ def visible_up_facing_points(scene: Scene, n_points: int = 400_000, seed: int = 
     points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
     raycasting = o3d.t.geometry.RaycastingScene()
     raycasting.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
-    rays = np.hstack([points + [0.0, 0.0, 0.002], np.tile([0.0, 0.0, 1.0], (n_points, 1))]).astype(np.float32)
+    rays = np.hstack([points + np.array([0.0, 0.0, 0.002]), np.tile([0.0, 0.0, 1.0], (n_points, 1))]).astype(np.float32)
     hits = raycasting.cast_rays(o3d.core.Tensor(rays))
     t_hit, normal_z = hits["t_hit"].numpy(), hits["primitive_normals"].numpy()[:, 2]
     # Hidden: covered within 5 cm, or inside a solid (the ray leaves through an up-facing face).
