@@ -172,6 +172,81 @@ def topdown(
     typer.echo(str(out))
 
 
+@app.command("record")
+def record(
+    out: Annotated[Path, typer.Option(help="Sequence folder to write (TUM RGB-D layout).")],
+    scene: Annotated[Optional[Path], typer.Option(help="Scene mesh; default: a generated house.")] = None,  # noqa: UP045
+    seed: Annotated[int, typer.Option(help="House seed (generated houses) and survey seed.")] = 0,
+    floors: Annotated[str, typer.Option(help="Floors of a generated house, N or MIN-MAX.")] = "2",
+    steps: Annotated[int, typer.Option(help="Step budget of the survey.")] = 1500,
+    width: Annotated[int, typer.Option(help="Image width (px).")] = 640,
+    height: Annotated[int, typer.Option(help="Image height (px).")] = 480,
+) -> None:
+    """Record a whole-house survey (every room, up and down every staircase) from the simulator."""
+    from aerrnav.agent.record import record_sequence
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+    from aerrnav.datasets.mesh_scene import load_scene
+    from aerrnav.datasets.simulator import SimConfig
+    from aerrnav.datasets.survey import SurveyConfig
+
+    lo, _, hi = floors.partition("-")
+    loaded = load_scene(scene) if scene else generate_house(seed, HouseConfig(n_floors=(int(lo), int(hi or lo))))
+    try:
+        recorded = record_sequence(loaded, out, SimConfig(width_px=width, height_px=height),
+                                   SurveyConfig(max_steps=steps, seed=seed), seed)
+    except FileExistsError as error:
+        _fail(str(error))
+    typer.echo(f"{recorded.frames} frames in {out}")
+
+
+@app.command("map")
+def map_command(
+    sequence: Annotated[Path, typer.Argument(help="Sequence folder (rgb.txt, depth.txt, optional groundtruth.txt).")],
+    out: Annotated[Path, typer.Option(help="Output folder for the map products.")] = Path("out/map"),
+    odometry: Annotated[bool, typer.Option(help="Estimate poses with kiss-icp even where ground truth exists.")] = False,
+    limit: Annotated[Optional[int], typer.Option(help="Map only the first N frames.")] = None,  # noqa: UP045
+    config: ConfigOpt = None,
+) -> None:
+    """Map an RGB-D sequence: TSDF mesh and cloud, floors, stairs, doors, per-floor layers, trajectory."""
+    from aerrnav.agent.config import load_config, save_config
+    from aerrnav.datasets.sequences import SequenceFileError
+    from aerrnav.mapping3d.batch_map import map_sequence
+    from aerrnav.mapping3d.mapper import MapperConfig
+    from aerrnav.mapping3d.trajectory import TrajectoryFileError
+
+    mapper_config = load_config(MapperConfig, config)
+    if odometry:  # a handheld or pose-free sequence: no agent height to place the camera on a floor
+        mapper_config = mapper_config.model_copy(update={"camera_height_m": None})
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(mapper_config, out / "mapper_config.yaml")
+    try:
+        run = map_sequence(sequence, out, mapper_config, odometry=odometry, show_progress=sys.stderr.isatty(),
+                           limit=limit)
+    except (SequenceFileError, TrajectoryFileError) as error:
+        _fail(str(error))
+    ate = f", odometry ATE {run.ate_rmse_m:.3f} m" if run.ate_rmse_m is not None else ""
+    typer.echo(f"{run.frames_used}/{run.frames} frames: {run.floors} floors, {run.stairs} stairs, {run.doors} doors{ate}")
+    typer.echo(f"map in {out.resolve()}")
+
+
+@app.command("view")
+def view_command(
+    map_dir: Annotated[Path, typer.Argument(help="A folder written by `aerr-nav map`.")],
+    png: Annotated[Optional[Path], typer.Option(help="Write a PNG instead of opening a window.")] = None,  # noqa: UP045
+) -> None:
+    """Look at a map: an Open3D window where a display exists, else (or with --png) a picture."""
+    from aerrnav.mapping3d.export import MapFolderError, load_map_for_view
+    from aerrnav.mapping3d.view import BUILDING_CUTAWAY, has_display, view
+
+    try:
+        data = load_map_for_view(map_dir)
+    except MapFolderError as error:
+        _fail(str(error))
+    target = png if png is not None or has_display() else map_dir / "view.png"
+    written = view(**data, config=BUILDING_CUTAWAY, out_png=target)
+    typer.echo(str(written) if written else "closed")
+
+
 @app.command("demo")
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/demo"),

@@ -71,6 +71,12 @@ class FloorLayers:
         self.confidence = np.zeros(shape, np.float32)
 
     @property
+    def height_range_m(self) -> tuple[float, float]:
+        """Heights above the floor that any layer bins (m)."""
+        return (min(self.config.obstacle_band_m[0], self.door_config.wall_band_m[0]),
+                max(self.config.obstacle_band_m[1], self.door_config.lintel_band_m[1]))
+
+    @property
     def obstacle(self) -> NDArray[np.bool_]:
         return self.obstacle_counts >= self.config.min_obstacle_points
 
@@ -100,8 +106,7 @@ class FloorLayers:
         if points_world.shape[0] == 0:
             return
         height = points_world[:, 2] - self.z_m
-        lo = min(self.config.obstacle_band_m[0], self.door_config.wall_band_m[0])
-        hi = max(self.config.obstacle_band_m[1], self.door_config.lintel_band_m[1])
+        lo, hi = self.height_range_m
         keep = (height >= lo) & (height <= hi)
         if not keep.any():
             return

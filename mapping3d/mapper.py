@@ -115,8 +115,11 @@ class Mapper:
         self.floor_id = self._floor_of_camera(T)
         clock.lap("floors")
         observed = points[valid]
-        for layers in self.map:
-            layers.add_points(observed)
+        if observed.shape[0]:
+            z_lo, z_hi = float(observed[:, 2].min()), float(observed[:, 2].max())
+            for layers in self.map:
+                if layers.z_m + layers.height_range_m[0] <= z_hi and layers.z_m + layers.height_range_m[1] >= z_lo:
+                    layers.add_points(observed)
         if self.floor_id is not None:
             forward = T[:3, 2]
             yaw = math.atan2(forward[1], forward[0])

@@ -96,21 +96,14 @@ def visible_up_facing_points(scene: Scene, n_points: int = 400_000, seed: int = 
     """
     import numpy as np
     import open3d as o3d
+    from aerrnav.datasets.mesh_sampling import sample_surface_points
 
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(scene.vertices_world),
                                      o3d.utility.Vector3iVector(scene.triangles))
     mesh.compute_triangle_normals()
     normals = np.asarray(mesh.triangle_normals)
     up = normals[:, 2] > 0.9
-    tri = scene.vertices_world[scene.triangles[up]]
-    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    pick = rng.choice(len(tri), size=n_points, p=areas / areas.sum())
-    u, v = rng.random((2, n_points))
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[pick]
-    points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    points, _ = sample_surface_points(scene.vertices_world, scene.triangles[up], n_points, seed)
     raycasting = o3d.t.geometry.RaycastingScene()
     raycasting.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
     rays = np.hstack([points + np.array([0.0, 0.0, 0.002]), np.tile([0.0, 0.0, 1.0], (n_points, 1))]).astype(np.float32)
