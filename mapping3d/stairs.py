@@ -71,6 +71,7 @@ class StairDetection:
     n_treads: int
     z_range_m: tuple[float, float]
     confidence: float
+    treads_xyz_m: NDArray[np.float64] | None = None  # (T, 3) seen tread centres, lowest first: the climbing line
 
     def direction_from(self, floor_id: int) -> str:
         """'up' seen from the lower floor, 'down' from the upper one, '' otherwise."""
@@ -228,6 +229,7 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
         bottom_entry_xyz_m=bottom, top_entry_xyz_m=top,
         bottom_yaw_rad=math.atan2(d_bottom[1], d_bottom[0]), top_yaw_rad=math.atan2(d_top[1], d_top[0]),
         rise_m=rise, run_m=run, n_treads=n_treads, z_range_m=(float(z[0]), float(z[-1])), confidence=confidence,
+        treads_xyz_m=np.column_stack([centroids, [heights_m[t].mean() for t in treads]]),
     )
 
 
