@@ -1,0 +1,700 @@
+"""The AERR agent: an explicit state machine over EXPLORE, RECOVER and REMINISCE (paper Sec. 3.4).
+
+Per step (`act`): map the frame → perceive (value map, target detections) → run the
+handler of the current mode, which returns an action or an event; an event looks up the
+next mode in `TRANSITIONS` and that mode's handler runs in the same step.
+
+Modes: SPIN (look around at the start and on a new floor), EXPLORE (fast thinking:
+argmax J(f); slow thinking at doorframes: the reasoner picks a region's frontier),
+RECOVER (far goal: OMPL path cut into waypoints; near goal: fine-grained actions),
+REMINISCE (stage 1: revisit unconfirmed sightings and keypoints the reasoner picks;
+stage 2: go to a staircase, or the keypoint most likely to lead to one), CLIMB (follow
+the stair's tread line to the next floor), NAVIGATE (approach a confirmed target and
+STOP), DONE.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from aerrnav.agent.aerr_config import AerrConfig
+from aerrnav.agent.perception import (
+    Detector,
+    ImageTextScorer,
+    ObjectTagger,
+    Reasoner,
+    RegionDescription,
+    RoomClassifier,
+    Situation,
+    split_by_doorframes,
+)
+from aerrnav.agent.targets import TargetCandidate, TargetMemory
+from aerrnav.datasets.env import Action, AgentBody, Observation
+from aerrnav.datasets.episode import Episode
+from aerrnav.mapping3d.layers import FloorLayers, hfov_rad_from_K
+from aerrnav.mapping3d.mapper import Mapper
+from aerrnav.mapping3d.stairs import StairDetection
+from aerrnav.planning.follower import WaypointFollower
+from aerrnav.planning.frontiers import Frontier, floor_frontiers
+from aerrnav.planning.information import fov_cells, information_gains
+from aerrnav.planning.keypoints import KeypointGraph
+from aerrnav.planning.objective import (
+    FrontierChoice,
+    alpha_beta,
+    choose_frontier,
+    exploration_reward_from,
+    frontier_values,
+    score_frontiers,
+)
+from aerrnav.planning.paths import distance_field, nearest_traversable, shortest_path, traversable_mask
+from aerrnav.planning.recovery import (
+    interval_waypoints,
+    is_stuck,
+    near_recovery_actions,
+    ompl_grid_path,
+    recovery_kind,
+)
+from aerrnav.planning.value_map import frontier_semantic_scores, update_value_map
+from numpy.typing import NDArray
+
+log = logging.getLogger(__name__)
+
+
+class Mode(enum.Enum):
+    SPIN = "spin"
+    EXPLORE = "explore"
+    RECOVER = "recover"
+    REMINISCE = "reminisce"
+    CLIMB = "climb"
+    NAVIGATE = "navigate"
+    DONE = "done"
+
+
+# (mode, event) -> next mode. Every transition has a test in tests/test_aerr_agent.py.
+TRANSITIONS: dict[tuple[Mode, str], Mode] = {
+    (Mode.SPIN, "spin_done"): Mode.EXPLORE,
+    (Mode.SPIN, "target_confirmed"): Mode.NAVIGATE,
+    (Mode.EXPLORE, "target_confirmed"): Mode.NAVIGATE,
+    (Mode.EXPLORE, "stuck"): Mode.RECOVER,
+    (Mode.EXPLORE, "no_frontiers"): Mode.REMINISCE,
+    (Mode.RECOVER, "recovered"): Mode.EXPLORE,
+    (Mode.RECOVER, "target_confirmed"): Mode.NAVIGATE,
+    (Mode.REMINISCE, "target_confirmed"): Mode.NAVIGATE,
+    (Mode.REMINISCE, "new_frontiers"): Mode.EXPLORE,
+    (Mode.REMINISCE, "stairs_reached"): Mode.CLIMB,
+    (Mode.REMINISCE, "exhausted"): Mode.DONE,
+    (Mode.CLIMB, "new_floor"): Mode.SPIN,
+    (Mode.CLIMB, "climb_failed"): Mode.REMINISCE,
+    (Mode.NAVIGATE, "target_rejected"): Mode.EXPLORE,
+    (Mode.NAVIGATE, "reached"): Mode.DONE,
+}
+
+
+@dataclass
+class StepRecord:
+    """What one step decided, for logs and pictures."""
+
+    step: int
+    mode: str
+    events: list[str]
+    action: str
+    floor_id: int | None
+    frontier_xy_m: tuple[float, float] | None = None
+    J_terms: dict[str, float] = field(default_factory=dict)
+    reasoner: str = ""
+    compute_ms: float = 0.0
+    error: str = ""
+
+
+@dataclass
+class AgentState:
+    """Everything the agent remembers within an episode (reset per episode)."""
+
+    mode: Mode = Mode.SPIN
+    step: int = 0
+    target: str = ""
+    floor_id: int | None = None
+    positions_xy: list[tuple[float, float]] = field(default_factory=list)
+    spin_left: int = 0
+    goal: FrontierChoice | None = None
+    goal_steps: int = 0
+    goal_failures: dict[tuple[int, int], int] = field(default_factory=dict)
+    dropped_xy: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+    slow_hold: int = 0
+    last_slow_step: int = -10_000
+    frontiers_seen: int = 0
+    recover_queue: list[Action] = field(default_factory=list)
+    recover_waypoints: list[tuple[float, float]] = field(default_factory=list)
+    recover_steps: int = 0
+    navigate: TargetCandidate | None = None
+    navigate_steps: int = 0
+    reminisce_queue: list[tuple[str, tuple[float, float]]] = field(default_factory=list)
+    reminisce_started: bool = False
+    reminisce_visit_steps: int = 0
+    climb: StairDetection | None = None
+    climb_from_floor: int | None = None
+    climb_steps: int = 0
+    climb_pitch: int = 0
+    failed_stairs: list[tuple[float, float]] = field(default_factory=list)
+    explored_floors: set[int] = field(default_factory=set)
+    errors: int = 0
+    records: list[StepRecord] = field(default_factory=list)
+
+
+@dataclass
+class _Step:
+    """The per-step context the handlers read."""
+
+    observation: Observation
+    xy: NDArray[np.float64]
+    yaw: float
+    layers: FloorLayers | None
+    hfov: float
+    events: list[str] = field(default_factory=list)
+    record: dict[str, Any] = field(default_factory=dict)
+
+
+class AerrAgent:
+    """Implements the `Agent` protocol (`reset(episode)`, `act(observation)`)."""
+
+    name = "aerr"
+
+    def __init__(self, config: AerrConfig, detector: Detector, scorer: ImageTextScorer, room_classifier: RoomClassifier,
+                 tagger: ObjectTagger, reasoner: Reasoner, instance_categories: dict[int, str] | None = None,
+                 body: AgentBody | None = None) -> None:
+        self.config = config
+        self.detector, self.scorer, self.rooms, self.tagger, self.reasoner = detector, scorer, room_classifier, tagger, reasoner
+        self.instance_categories = instance_categories or {}
+        self.body = body or AgentBody()
+        self.follower = WaypointFollower(config.follower, self.body)
+        self.state = AgentState()
+        self.mapper = Mapper(config.mapper)
+        self.targets = TargetMemory(config.targets)
+        self.keypoints = KeypointGraph()
+        self._handlers = {Mode.SPIN: self._spin, Mode.EXPLORE: self._explore, Mode.RECOVER: self._recover,
+                          Mode.REMINISCE: self._reminisce, Mode.CLIMB: self._climb, Mode.NAVIGATE: self._navigate,
+                          Mode.DONE: self._done}
+
+    # -- protocol ---------------------------------------------------------------------------
+    def reset(self, episode: Episode) -> None:
+        self.state = AgentState(target=episode.object_category, spin_left=self.config.initial_spin_turns)
+        self.mapper = Mapper(self.config.mapper)
+        self.targets = TargetMemory(self.config.targets)
+        self.keypoints = KeypointGraph()
+        if hasattr(self.detector, "reset"):
+            self.detector.reset(abs(hash(episode.episode_id)) & 0xFFFFFFFF)
+
+    def act(self, observation: Observation) -> Action:
+        t0 = time.perf_counter()
+        s = self.state
+        try:
+            action, ctx = self._act(observation)
+            error = ""
+        except Exception:
+            s.errors += 1
+            error = traceback.format_exc(limit=4)
+            log.error("step %d: agent error (%d so far)\n%s", s.step, s.errors, error)
+            action, ctx = Action.TURN_LEFT, None
+        if s.step >= self.config.K_max - 1:
+            action = Action.STOP
+        s.records.append(StepRecord(s.step, s.mode.value, ctx.events if ctx else ["error"], action.name, s.floor_id,
+                                    ctx.record.get("frontier_xy") if ctx else None,
+                                    ctx.record.get("J_terms", {}) if ctx else {}, ctx.record.get("reasoner", "") if ctx else "",
+                                    1000 * (time.perf_counter() - t0), error))
+        s.step += 1
+        return action
+
+    # -- the step ---------------------------------------------------------------------------
+    def _act(self, obs: Observation) -> tuple[Action, _Step]:
+        s = self.state
+        update = self.mapper.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
+        s.floor_id = update.floor_id
+        pose = obs.pose
+        xy = np.array(pose.xyz_world[:2], float)
+        s.positions_xy.append((float(xy[0]), float(xy[1])))
+        layers = self.mapper.map[s.floor_id] if self.mapper.map is not None and s.floor_id in self.mapper.map else None
+        ctx = _Step(obs, xy, pose.yaw_rad, layers, hfov_rad_from_K(obs.K, obs.depth_m.shape[1]))
+        if obs.collided and layers is not None and s.mode is not Mode.CLIMB and s.records \
+                and s.records[-1].action == Action.MOVE_FORWARD.name:
+            layers.mark_blocked(xy, pose.yaw_rad, self.body.radius_m, self.body.forward_step_m)
+        self._perceive(ctx, update.new_doors)
+        for _ in range(4):  # an event switches mode; the new mode acts in the same step
+            action, event = self._handlers[s.mode](ctx)
+            if event is None:
+                return (action if action is not None else Action.TURN_LEFT), ctx  # STOP is 0: test for None
+            ctx.events.append(event)
+            nxt = TRANSITIONS.get((s.mode, event))
+            if nxt is None:
+                raise RuntimeError(f"no transition from {s.mode} on {event!r}")
+            self._enter(nxt, ctx)
+        return Action.TURN_LEFT, ctx
+
+    def _enter(self, mode: Mode, ctx: _Step) -> None:
+        s = self.state
+        s.mode = mode
+        if mode is Mode.SPIN:
+            s.spin_left = self.config.initial_spin_turns
+        elif mode is Mode.EXPLORE:
+            s.goal, s.goal_steps = None, 0
+            s.positions_xy = s.positions_xy[-1:]
+        elif mode is Mode.REMINISCE:
+            s.reminisce_started = False
+        elif mode is Mode.RECOVER:
+            s.recover_steps = 0
+
+    # -- perception -------------------------------------------------------------------------
+    def _perceive(self, ctx: _Step, new_doors: list) -> None:
+        s, obs, layers = self.state, ctx.observation, ctx.layers
+        if layers is not None:
+            visible = fov_cells(layers, ctx.xy, ctx.yaw, ctx.hfov, self.config.information.range_m)
+            score = float(self.scorer.score(obs, s.target))
+            layers.value, layers.confidence = update_value_map(layers.value, layers.confidence, layers.frame, ctx.xy,
+                                                               ctx.yaw, ctx.hfov, score, visible, self.config.value_map)
+        for detection in self.detector.detect(obs, [s.target]):
+            if detection.mask is None:
+                continue
+            self.targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
+                                       detection.score, s.step, s.floor_id)
+        if s.floor_id is not None:
+            self.keypoints.add_floor(s.floor_id)
+            for door in new_doors:
+                self.keypoints.add_entrance(s.floor_id, np.array(door.center_xy_m), door.normal_yaw_rad, s.step,
+                                            description="doorway")
+
+    def _target_event(self) -> str | None:
+        return "target_confirmed" if self.targets.confirmed(self.state.floor_id) else None
+
+    # -- movement helpers ---------------------------------------------------------------------
+    def _move_to(self, ctx: _Step, goal_xy: NDArray[np.float64], allow_unknown: bool = True) -> Action | None:
+        """One action toward a point on the current floor; None when reached or no path."""
+        layers = ctx.layers
+        if layers is None:
+            return None
+        traversable = traversable_mask(layers, allow_unknown=allow_unknown)
+        path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
+        if path is None:
+            return None
+        # The follower sweeps the agent's radius itself: give it the raw obstacles (not the inflated ones).
+        decision = self.follower.step(layers.obstacle & ~layers.stairs, layers.frame, ctx.xy, ctx.yaw, path)
+        if decision.status == "reached":
+            return None
+        if decision.action is None:  # blocked: turn toward open space
+            return Action.TURN_LEFT
+        return decision.action
+
+    def _stuck(self) -> bool:
+        """The paper's test (mean of the last N_rec positions vs the latest closer than D_rec), counted
+        only while the agent mostly tried to move: turning in place to re-aim is not being stuck."""
+        s, c = self.state, self.config.recovery
+        recent = [r.action for r in s.records[-c.n_rec:]]
+        trying = sum(a == Action.MOVE_FORWARD.name for a in recent) >= c.n_rec // 2
+        return len(s.positions_xy) >= c.n_rec and trying and is_stuck(np.array(s.positions_xy), c.n_rec, c.d_rec_m)
+
+    def _is_dropped(self, xy: NDArray[np.float64]) -> bool:
+        dropped = self.state.dropped_xy.get(self.state.floor_id or 0, [])
+        return any(math.dist(xy, d) <= self.config.dropped_radius_m for d in dropped)
+
+    def _drop(self, xy: tuple[float, float]) -> None:
+        self.state.dropped_xy.setdefault(self.state.floor_id or 0, []).append(xy)
+
+    # -- handlers ---------------------------------------------------------------------------
+    def _spin(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        s = self.state
+        if (event := self._target_event()) is not None:
+            return None, event
+        if s.spin_left <= 0:
+            self._add_open_view_keypoint(ctx)
+            return None, "spin_done"
+        s.spin_left -= 1
+        return Action.TURN_LEFT, None
+
+    def _frontiers(self, ctx: _Step) -> list[Frontier]:
+        layers = ctx.layers
+        if layers is None:
+            return []
+        return [f for f in floor_frontiers(layers, self.config.frontiers) if not self._is_dropped(np.array(f.xy_m))]
+
+    def _explore(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        s, c = self.state, self.config
+        if (event := self._target_event()) is not None:
+            return None, event
+        frontiers = self._frontiers(ctx)
+        if not frontiers:
+            return None, "no_frontiers"
+        if c.use_recovery and s.goal is not None and self._stuck():
+            return None, "stuck"
+        choice = self._choose(ctx, frontiers)
+        if choice is None:
+            return None, "no_frontiers"
+        if s.goal is None or math.dist(choice.xy_m, s.goal.xy_m) > c.frontier_reached_m:
+            s.goal_steps = 0
+            s.positions_xy = s.positions_xy[-1:]
+        s.goal = choice
+        s.goal_steps += 1
+        ctx.record["frontier_xy"] = choice.xy_m
+        if s.goal_steps > c.max_steps_per_goal:
+            self._drop(choice.xy_m)
+            s.goal = None
+            return Action.TURN_LEFT, None
+        action = self._move_to(ctx, np.array(choice.xy_m))
+        if action is None:  # reached, or unreachable: either way this frontier is done
+            if math.dist(ctx.xy, choice.xy_m) <= c.frontier_reached_m:
+                self._add_open_view_keypoint(ctx)
+            self._drop(choice.xy_m)
+            s.goal = None
+            return Action.TURN_LEFT, None
+        return action, None
+
+    def _choose(self, ctx: _Step, frontiers: list[Frontier]) -> FrontierChoice | None:
+        """Fast thinking (argmax J), the baselines' rules, or slow thinking at a doorframe."""
+        s, c, layers = self.state, self.config, ctx.layers
+        assert layers is not None
+        xy = np.array([f.xy_m for f in frontiers])
+        # Frontier targets are explored free cells: rank them by geodesics on the known map
+        # (a window the size of the explored area, not the whole grid).
+        traversable = traversable_mask(layers, allow_unknown=False)
+        start = nearest_traversable(traversable, layers.frame, ctx.xy, 0.6)
+        field_ = distance_field(traversable, layers.frame, start if start is not None else ctx.xy, c.search_radius_m)
+        i, j, inside = layers.frame.ij_from_xy(xy)
+        d = np.where(inside, field_.dist_m[np.clip(i, 0, layers.frame.shape[0] - 1), np.clip(j, 0, layers.frame.shape[1] - 1)], np.inf)
+        d = np.where(np.isfinite(d), d, 2 * c.search_radius_m)
+        s.frontiers_seen = max(s.frontiers_seen, len(frontiers))
+        if c.selection == "nearest_frontier":
+            k = int(np.argmin(d))
+            return FrontierChoice(k, frontiers[k].xy_m, -float(d[k]), False)
+        s_sem = frontier_semantic_scores(layers.value, layers.confidence, layers.frame, xy, c.value_map)
+        V = frontier_values(s_sem, d, c.objective)
+        if c.selection == "greedy_value":
+            k = int(np.argmax(V))
+            ctx.record["J_terms"] = {"V": float(V[k])}
+            return FrontierChoice(k, frontiers[k].xy_m, float(V[k]), False)
+        gains = information_gains(frontiers, layers, c.information)
+        er = exploration_reward_from(c.objective, int(gains.union_revealable_cells), int(layers.explored.sum()),
+                                     len(frontiers), s.frontiers_seen, s.step)
+        J = score_frontiers(V, gains.normalised, c.objective, er)
+        alpha, beta = alpha_beta(er, c.objective)
+        if c.use_reasoner and s.slow_hold > 0 and s.goal is not None:
+            s.slow_hold -= 1
+            near = [k for k, f in enumerate(frontiers) if math.dist(f.xy_m, s.goal.xy_m) <= 1.0]
+            if near:
+                return FrontierChoice(near[0], frontiers[near[0]].xy_m, float(J[near[0]]), True)
+        if c.use_reasoner and s.step - s.last_slow_step >= c.slow_thinking_cooldown_steps:
+            slow = self._slow_thinking(ctx, frontiers)
+            if slow is not None:
+                k = slow
+                ctx.record["J_terms"] = {"V": float(V[k]), "I": float(gains.normalised[k]), "alpha": alpha, "beta": beta,
+                                         "ER": er, "J": float(J[k])}
+                return FrontierChoice(k, frontiers[k].xy_m, float(J[k]), False)
+        choice = choose_frontier(J, xy, c.objective, s.goal)
+        if choice is not None:
+            k = choice.index
+            ctx.record["J_terms"] = {"V": float(V[k]), "I": float(gains.normalised[k]), "alpha": alpha, "beta": beta,
+                                     "ER": er, "J": float(J[k])}
+        return choice
+
+    def _slow_thinking(self, ctx: _Step, frontiers: list[Frontier]) -> int | None:
+        """At a doorframe: describe each image region and let the reasoner pick its frontier."""
+        s, obs = self.state, ctx.observation
+        regions = split_by_doorframes(obs, self.instance_categories)
+        if not any(r.kind == "door" for r in regions):
+            return None
+        s.last_slow_step = s.step
+        bearings = np.array([math.atan2(f.xy_m[1] - ctx.xy[1], f.xy_m[0] - ctx.xy[0]) - ctx.yaw for f in frontiers])
+        bearings = (bearings + math.pi) % (2 * math.pi) - math.pi
+        candidates, frontier_of = [], []
+        for region in regions:
+            inside = np.flatnonzero(np.abs(bearings - region.bearing_rad) <= 0.5 * region.span_rad + 0.1)
+            if inside.size == 0:
+                continue
+            mask = region.mask(obs.depth_m.shape)
+            room, _ = self.rooms.classify(obs, mask)
+            objects = self.tagger.tags(obs, mask)
+            k = int(inside[np.argmin(np.abs(bearings[inside] - region.bearing_rad))])
+            candidates.append(RegionDescription(room, tuple(objects), region.kind, frontiers[k].frontier_id))
+            frontier_of.append(k)
+        if len(candidates) < 2:
+            return None
+        index, rationale = self.reasoner.choose_waypoint(s.target, candidates)
+        ctx.record["reasoner"] = f"choose_waypoint: {index} ({rationale[:80]})"
+        s.slow_hold = self.config.slow_thinking_hold_steps
+        return frontier_of[index] if 0 <= index < len(frontier_of) else None
+
+    def _recover(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        s, c, layers = self.state, self.config, ctx.layers
+        if (event := self._target_event()) is not None:
+            return None, event
+        s.recover_steps += 1
+        if s.recover_steps == 1 and s.goal is not None and layers is not None:
+            key = (round(s.goal.xy_m[0] * 2), round(s.goal.xy_m[1] * 2))
+            s.goal_failures[key] = s.goal_failures.get(key, 0) + 1
+            if s.goal_failures[key] >= c.max_frontier_failures:
+                self._drop(s.goal.xy_m)
+            goal = np.array(s.goal.xy_m)
+            if recovery_kind(ctx.xy, goal, c.recovery) == "far":
+                path = ompl_grid_path(layers, ctx.xy, goal, c.recovery, self.body)
+                s.recover_waypoints = [] if path is None else [tuple(p) for p in interval_waypoints(path, c.recovery.waypoint_interval_m)]
+                ctx.record["reasoner"] = f"recover far: {len(s.recover_waypoints)} waypoints"
+            else:
+                s.recover_queue = self._fine_grained(ctx, goal)
+                ctx.record["reasoner"] = f"recover near: {[a.name for a in s.recover_queue]}"
+        if s.recover_queue:
+            return s.recover_queue.pop(0), None
+        while s.recover_waypoints and math.dist(ctx.xy, s.recover_waypoints[0]) <= c.frontier_reached_m:
+            s.recover_waypoints.pop(0)
+        if s.recover_waypoints and s.recover_steps <= 40:
+            action = self._move_to(ctx, np.array(s.recover_waypoints[0]), allow_unknown=True)
+            if action is not None:
+                return action, None
+            s.recover_waypoints.pop(0)
+            return Action.TURN_LEFT, None
+        return None, "recovered"
+
+    def _fine_grained(self, ctx: _Step, goal: NDArray[np.float64]) -> list[Action]:
+        layers = ctx.layers
+        assert layers is not None
+        if self.config.use_reasoner:
+            free = self._free_directions(ctx)
+            bearing = math.atan2(goal[1] - ctx.xy[1], goal[0] - ctx.xy[0]) - ctx.yaw
+            actions = self.reasoner.fine_grained_actions(
+                Situation(free, (bearing + math.pi) % (2 * math.pi) - math.pi, float(math.dist(ctx.xy, goal))))
+            if actions:
+                return actions
+        return near_recovery_actions(layers, ctx.xy, ctx.yaw, goal, self.config.recovery, self.body)
+
+    def _free_directions(self, ctx: _Step) -> tuple[str, ...]:
+        from aerrnav.planning.paths import free_run_m
+
+        layers = ctx.layers
+        assert layers is not None
+        out = []
+        for name, offset in (("forward", 0.0), ("left", math.pi / 2), ("right", -math.pi / 2), ("back", math.pi)):
+            if free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw + offset, self.body.radius_m, 1.0) >= 0.5:
+                out.append(name)
+        return tuple(out)
+
+    def _navigate(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        s, c = self.state, self.config
+        if s.navigate is None or s.navigate.rejected:
+            confirmed = self.targets.confirmed(s.floor_id)
+            if not confirmed:
+                return None, "target_rejected"
+            s.navigate, s.navigate_steps = min(confirmed, key=lambda t: t.distance_xy_m(ctx.xy)), 0
+        target = s.navigate
+        s.navigate_steps += 1
+        ctx.record["frontier_xy"] = tuple(float(v) for v in target.center_xyz[:2])
+        if target.distance_xy_m(ctx.xy) <= c.stop_radius_m:
+            return Action.STOP, None
+        if s.navigate_steps > c.navigate_max_steps:
+            self.targets.reject(target)
+            s.navigate = None
+            return None, "target_rejected"
+        if self._stuck() and s.navigate_steps > self.config.recovery.n_rec:
+            s.positions_xy = s.positions_xy[-1:]
+            return Action.TURN_LEFT, None
+        # Aim at the walkable cell nearest the object's nearest point (the object itself is an obstacle).
+        nearest = target.points_world[np.argmin(np.linalg.norm(target.points_world[:, :2] - ctx.xy, axis=1)), :2]
+        layers = ctx.layers
+        goal = nearest
+        if layers is not None:
+            snapped = nearest_traversable(traversable_mask(layers, allow_unknown=True), layers.frame, nearest, 1.0)
+            goal = snapped if snapped is not None else nearest
+        action = self._move_to(ctx, goal)
+        if action is None:
+            if target.distance_xy_m(ctx.xy) <= 1.0:  # as close as the map lets it get: within a view point's reach
+                return Action.STOP, None
+            self.targets.reject(target)
+            s.navigate = None
+            return None, "target_rejected"
+        return action, None
+
+    def _reminisce(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        s = self.state
+        if (event := self._target_event()) is not None:
+            return None, event
+        if self._frontiers(ctx):
+            return None, "new_frontiers"
+        if not s.reminisce_started:
+            s.reminisce_started = True
+            if s.floor_id is not None:
+                s.explored_floors.add(s.floor_id)
+                self.keypoints.mark_floor_explored(s.floor_id)
+            s.reminisce_queue = self._reminisce_plan(ctx)
+        # Visit the queued places: unconfirmed sightings and keypoints (stage 1), then stairs (stage 2).
+        while s.reminisce_queue:
+            kind, xy = s.reminisce_queue[0]
+            if kind == "stairs":
+                stair = self._stair_at(xy)
+                if stair is None:
+                    s.reminisce_queue.pop(0)
+                    continue
+                entry = np.array(stair.entry_from(s.floor_id)[:2])  # type: ignore[index]
+                if math.dist(ctx.xy, entry) <= 0.4:
+                    s.reminisce_queue.pop(0)
+                    s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
+                    return None, "stairs_reached"
+                action = self._move_to(ctx, entry)
+                s.reminisce_visit_steps += 1
+                if action is None and math.dist(ctx.xy, entry) <= 0.8:  # as near as the map allows
+                    s.reminisce_queue.pop(0)
+                    s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
+                    return None, "stairs_reached"
+                if action is None or s.reminisce_visit_steps > 80:  # no way to the entry: try other stairs
+                    s.reminisce_queue.pop(0)
+                    s.reminisce_visit_steps = 0
+                    s.failed_stairs.append(tuple(stair.center_xy_m))
+                    continue
+                return action, None
+            if kind == "look":  # turn around once at a revisited keypoint
+                if s.spin_left > 0:
+                    s.spin_left -= 1
+                    return Action.TURN_LEFT, None
+                s.reminisce_queue.pop(0)
+                continue
+            s.reminisce_visit_steps += 1
+            action = self._move_to(ctx, np.array(xy))
+            if action is None or s.reminisce_visit_steps > 60:
+                s.reminisce_queue.pop(0)
+                s.reminisce_visit_steps = 0
+                for candidate in self.targets.unconfirmed(s.floor_id):
+                    if candidate.distance_xy_m(ctx.xy) < 2.0:
+                        self.targets.reject(candidate)
+                if kind == "keypoint":
+                    s.reminisce_queue.insert(0, ("look", xy))
+                    s.spin_left = 12
+                continue
+            return action, None
+        # Nothing left to visit: re-plan once the stairs were all tried.
+        stairs = self._stairs_to_try(ctx)
+        if stairs:
+            s.reminisce_queue = [("stairs", tuple(stairs[0].center_xy_m))]
+            return Action.TURN_LEFT, None
+        return None, "exhausted"
+
+    def _reminisce_plan(self, ctx: _Step) -> list[tuple[str, tuple[float, float]]]:
+        s, c = self.state, self.config
+        plan: list[tuple[str, tuple[float, float]]] = []
+        if c.use_reminiscing:
+            for candidate in self.targets.unconfirmed(s.floor_id):
+                plan.append(("sighting", tuple(float(v) for v in candidate.center_xyz[:2])))
+            if c.use_reasoner and s.floor_id is not None:
+                from aerrnav.agent.perception import keypoint_summaries
+
+                summaries = keypoint_summaries(self.keypoints, s.floor_id)
+                if summaries:
+                    ranked, _ = self.reasoner.choose_keypoints(s.target, summaries, "verify_target")
+                    for kp_id in ranked[: c.reminisce_keypoints]:
+                        kp = self.keypoints.keypoint(kp_id)
+                        plan.append(("keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
+        for stair in self._stairs_to_try(ctx)[:1]:
+            plan.append(("stairs", tuple(float(v) for v in stair.center_xy_m)))
+        if c.use_reminiscing and c.use_reasoner and not self._stairs_to_try(ctx) and s.floor_id is not None:
+            from aerrnav.agent.perception import keypoint_summaries
+
+            summaries = keypoint_summaries(self.keypoints, s.floor_id)
+            if summaries:
+                ranked, _ = self.reasoner.choose_keypoints(s.target, summaries, "find_stairs")
+                for kp_id in ranked[:2]:
+                    kp = self.keypoints.keypoint(kp_id)
+                    plan.append(("keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
+        return plan
+
+    def _stairs_to_try(self, ctx: _Step) -> list[StairDetection]:
+        """Stairs leaving this floor toward a floor not explored yet (or unknown), nearest first."""
+        s = self.state
+        if s.floor_id is None:
+            return []
+        out = []
+        for stair in self.mapper.stairs_from(s.floor_id):
+            other = stair.upper_floor_id if stair.lower_floor_id == s.floor_id else stair.lower_floor_id
+            if other in s.explored_floors:
+                continue
+            if any(math.dist(stair.center_xy_m, f) < 1.0 for f in s.failed_stairs):
+                continue
+            out.append(stair)
+        return sorted(out, key=lambda st: math.dist(ctx.xy, st.entry_from(s.floor_id)[:2]))  # type: ignore[index]
+
+    def _stair_at(self, xy: tuple[float, float]) -> StairDetection | None:
+        s = self.state
+        if s.floor_id is None:
+            return None
+        near = [st for st in self.mapper.stairs_from(s.floor_id) if math.dist(st.center_xy_m, xy) < 1.5]
+        return near[0] if near else None
+
+    def _climb(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        s, c = self.state, self.config
+        stair = s.climb
+        assert stair is not None
+        s.climb_steps += 1
+        foot_z = float(ctx.observation.pose.xyz_world[2])
+        arrived = (s.floor_id is not None and s.floor_id != s.climb_from_floor
+                   and abs(foot_z - self.mapper.floor_registry.get(s.floor_id).z_m) < 0.1)
+        # Re-read the stair: the map refines it while the agent climbs.
+        fresh = [st for st in self.mapper.stairs if math.dist(st.center_xy_m, stair.center_xy_m) < 1.5]
+        if fresh:
+            stair = s.climb = fresh[0]
+        going_up = s.climb_from_floor == stair.lower_floor_id
+        line = self._climb_line(stair, going_up)
+        if arrived and math.dist(ctx.xy, line[-1]) <= 0.4:
+            if s.climb_pitch != 0:
+                s.climb_pitch += 1
+                return Action.LOOK_UP, None
+            return None, "new_floor"
+        if not going_up and s.climb_pitch == 0 and s.climb_steps == 1:
+            s.climb_pitch = -1
+            return Action.LOOK_DOWN, None
+        if s.climb_steps > c.climb_max_steps:
+            if s.climb_pitch < 0:
+                s.climb_pitch += 1
+                return Action.LOOK_UP, None
+            s.failed_stairs.append(tuple(stair.center_xy_m))
+            return None, "climb_failed"
+        # Follow the tread line: aim at the first point of the line ahead of the agent.
+        d = np.linalg.norm(line - ctx.xy, axis=1)
+        k = int(np.argmin(d))
+        aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 else line[k]
+        if arrived and math.dist(ctx.xy, line[-1]) > 0.4:
+            aim = line[-1]
+        bearing = math.atan2(aim[1] - ctx.xy[1], aim[0] - ctx.xy[0]) - ctx.yaw
+        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        half_turn = 0.5 * math.radians(self.body.turn_angle_deg)
+        if abs(bearing) > half_turn:
+            return (Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT), None
+        if ctx.observation.collided and s.climb_steps % 3 == 0:
+            return Action.TURN_LEFT, None
+        return Action.MOVE_FORWARD, None
+
+    def _climb_line(self, stair: StairDetection, going_up: bool) -> NDArray[np.float64]:
+        """World xy points to walk through: entry, tread centres, past the far end."""
+        treads = stair.treads_xyz_m[:, :2] if stair.treads_xyz_m is not None else stair.footprint_xy_m.mean(axis=0)[None]
+        start = stair.bottom_entry_xyz_m if going_up else stair.top_entry_xyz_m
+        end = stair.top_entry_xyz_m if going_up else stair.bottom_entry_xyz_m
+        pts = treads if going_up else treads[::-1]
+        line = [np.array(start[:2])] if start is not None else []
+        line += list(pts)
+        if end is not None:
+            line.append(np.array(end[:2]))
+        else:
+            direction = pts[-1] - pts[-2] if len(pts) >= 2 else np.array([math.cos(stair.top_yaw_rad), math.sin(stair.top_yaw_rad)])
+            direction = direction / max(np.linalg.norm(direction), 1e-9)
+            line.append(pts[-1] + direction * (self.config.climb_overshoot_m + stair.run_m))
+        return np.array(line)
+
+    def _done(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        return Action.STOP, None
+
+    def _add_open_view_keypoint(self, ctx: _Step) -> None:
+        s, layers = self.state, ctx.layers
+        if layers is None or s.floor_id is None:
+            return
+        area = float(fov_cells(layers, ctx.xy, ctx.yaw, ctx.hfov, 5.0).sum()) * layers.frame.cell_m**2
+        room, _ = self.rooms.classify(ctx.observation)
+        objects = self.tagger.tags(ctx.observation)
+        self.keypoints.add_open_view(s.floor_id, ctx.xy, ctx.yaw, area, s.step, rgb=ctx.observation.rgb,
+                                     description=f"{room}: {', '.join(objects[:6])}", objects=tuple(objects))

@@ -1,0 +1,87 @@
+"""The AERR agent's configuration: every symbol of the paper's Sections 3.2–3.7 as a field.
+
+Ablations and baselines are presets of this one config (`PRESETS`), never copied policies:
+- `aerr`: the full method (EXP with fast/slow thinking + REC + REM);
+- `exp`, `exp_rec`, `exp_rem`: the paper's Table 3 strategy combinations;
+- `fixed_no_mllm`, `dynamic_no_mllm`: Table 4 (α = β = 0.5 / dynamic α(k), β(k), reasoner off);
+- `nearest_frontier`: the closest frontier, stairs when the floor is exhausted;
+- `greedy_value`: VLFM-like, the frontier of highest semantic value, stairs when exhausted.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from aerrnav.agent.targets import TargetConfig
+from aerrnav.mapping3d.mapper import MapperConfig
+from aerrnav.planning.follower import FollowerConfig
+from aerrnav.planning.frontiers import FrontierConfig
+from aerrnav.planning.information import InformationConfig
+from aerrnav.planning.objective import ObjectiveConfig
+from aerrnav.planning.recovery import RecoveryConfig
+from aerrnav.planning.value_map import ValueMapConfig
+from pydantic import BaseModel, ConfigDict, Field
+
+
+def _agent_mapper() -> MapperConfig:
+    # The agent reads only the floors, stairs, doors and layers: the TSDF is not fused (it
+    # costs ~6 ms a step and nothing downstream reads it). `aerr-nav map` keeps it.
+    return MapperConfig(fuse_tsdf=False)
+
+
+class AerrConfig(BaseModel):
+    """The agent. Units in every field; the paper's symbols where it names them."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    selection: Literal["aerr", "nearest_frontier", "greedy_value"] = Field(
+        default="aerr", description="Frontier choice: J(f) (paper), nearest geodesic, or highest value V(f)."
+    )
+    use_reasoner: bool = Field(default=True, description="Slow thinking at doorframes and reasoner calls (MLLM role).")
+    use_recovery: bool = Field(default=True, description="S_rec: recovery when stuck.")
+    use_reminiscing: bool = Field(
+        default=True, description="S_rem: target verification over keypoints and keypoint-guided stair search."
+    )
+    mapper: MapperConfig = Field(default_factory=_agent_mapper)
+    frontiers: FrontierConfig = Field(default_factory=FrontierConfig)
+    value_map: ValueMapConfig = Field(default_factory=ValueMapConfig)
+    information: InformationConfig = Field(default_factory=InformationConfig)
+    objective: ObjectiveConfig = Field(default_factory=ObjectiveConfig)
+    recovery: RecoveryConfig = Field(default_factory=RecoveryConfig)
+    follower: FollowerConfig = Field(default_factory=FollowerConfig)
+    targets: TargetConfig = Field(default_factory=TargetConfig)
+    initial_spin_turns: int = Field(default=12, ge=0, description="Turns in place at the start and on a new floor (12 × 30°).")
+    stop_radius_m: float = Field(
+        default=0.75, gt=0,
+        description="STOP this close (horizontal) to the target's nearest point; view points lie within 1.0 m.",
+    )
+    frontier_reached_m: float = Field(default=0.5, gt=0, description="A frontier goal this close is reached (m).")
+    max_steps_per_goal: int = Field(default=80, ge=1, description="Steps toward one frontier before it is dropped.")
+    max_frontier_failures: int = Field(default=2, ge=1, description="Recoveries on one frontier before it is dropped.")
+    dropped_radius_m: float = Field(default=0.75, gt=0, description="Frontiers this close to a dropped one stay dropped (m).")
+    slow_thinking_cooldown_steps: int = Field(
+        default=15, ge=1, description="Steps between two slow-thinking calls (a doorframe stays in view a while)."
+    )
+    slow_thinking_hold_steps: int = Field(default=20, ge=1, description="Steps the reasoner's chosen frontier is kept.")
+    navigate_max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
+    climb_max_steps: int = Field(default=70, ge=1, description="Steps on a staircase before the climb counts as failed.")
+    climb_overshoot_m: float = Field(default=1.0, ge=0, description="Walk this far past the last tread onto the new floor (m).")
+    reminisce_keypoints: int = Field(default=2, ge=0, description="Keypoints revisited in stage 1 (target verification).")
+    K_max: int = Field(default=500, ge=1, description="Step budget; STOP is issued at the last step.")
+    search_radius_m: float = Field(default=25.0, gt=0, description="Geodesic search radius for frontier distances (m).")
+
+
+def _preset(**fields: object) -> AerrConfig:
+    return AerrConfig.model_validate(fields)
+
+
+PRESETS: dict[str, AerrConfig] = {
+    "aerr": AerrConfig(),
+    "exp": _preset(use_recovery=False, use_reminiscing=False),
+    "exp_rec": _preset(use_reminiscing=False),
+    "exp_rem": _preset(use_recovery=False),
+    "fixed_no_mllm": _preset(use_reasoner=False, objective={"mode": "fixed"}),
+    "dynamic_no_mllm": _preset(use_reasoner=False),
+    "nearest_frontier": _preset(selection="nearest_frontier", use_reasoner=False, use_recovery=False, use_reminiscing=False),
+    "greedy_value": _preset(selection="greedy_value", use_reasoner=False, use_recovery=False, use_reminiscing=False),
+}

@@ -1,0 +1,176 @@
+"""Benchmark of the AERR agent against a nearest-frontier and a greedy-value (VLFM-like) baseline.
+
+    .venv/bin/python benchmarks/agent.py --seed 200 --houses 9 --episodes 12
+
+Generated houses of 2–3 floors, episodes with the requested inter-floor share (the share
+is kept across houses: a house whose goal categories are on every floor can have none),
+embedded backends. Runs: the full agent with a perfect detector, the full agent with the
+noisy detector, and the two baselines, all on the same episodes. Per-episode results go to
+`--out` as JSONL while the run goes on. The last printed line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import statistics
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+RUNS = {  # run name -> (preset, noisy detector)
+    "aerr": ("aerr", False),
+    "aerr_noisy": ("aerr", True),
+    "nearest_frontier": ("nearest_frontier", False),
+    "greedy_value": ("greedy_value", False),
+}
+
+
+def _sim_config(width: int, height: int):
+    from aerrnav.datasets.simulator import SimConfig
+
+    return SimConfig(width_px=width, height_px=height)
+
+
+def make_episodes(seed: int, houses: int, per_house: int, share: float, width: int, height: int) -> list[tuple[int, list]]:
+    """(house seed, episodes) per house, asking each house for the share that keeps the total on target."""
+    from aerrnav.datasets.episode_gen import EpisodeGenConfig, generate_episodes
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+    from aerrnav.datasets.simulator import EmbeddedSim
+
+    out, n_done, n_inter = [], 0, 0
+    for k in range(houses):
+        house_seed = seed + k
+        scene = generate_house(house_seed, HouseConfig(n_floors=(2, 3)))
+        sim = EmbeddedSim(scene, _sim_config(width, height))
+        want = min(1.0, max(0.0, (share * (n_done + per_house) - n_inter) / per_house))
+        episodes = generate_episodes(sim, EpisodeGenConfig(episodes_per_scene=per_house, inter_floor_share=want),
+                                     house_seed, f"{scene.name}.ply")
+        n_done += len(episodes)
+        n_inter += sum(bool(e.inter_floor) for e in episodes)
+        out.append((house_seed, episodes))
+    return out
+
+
+def make_agent(scene, preset: str, noisy: bool, seed: int):
+    from aerrnav.agent.aerr import AerrAgent
+    from aerrnav.agent.aerr_config import PRESETS
+    from aerrnav.agent.perception import (
+        CommonsenseReasoner,
+        DetectorNoise,
+        SemanticDetector,
+        SemanticRoomClassifier,
+        SemanticScorer,
+        SemanticTagger,
+    )
+
+    categories = {k: v.category for k, v in scene.instances.items()}
+    noise = DetectorNoise() if noisy else DetectorNoise.perfect()
+    return AerrAgent(PRESETS[preset], SemanticDetector(categories, noise, seed), SemanticScorer(categories),
+                     SemanticRoomClassifier(categories), SemanticTagger(categories), CommonsenseReasoner(), categories)
+
+
+def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
+    """Run one preset on one house's episodes; per-episode dicts (also appended to the JSONL file)."""
+    from aerrnav.agent.evaluation import run_episode
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+    from aerrnav.datasets.simulator import EmbeddedSim
+
+    house_seed, episodes, run_name, width, height, out_file = job
+    logging.getLogger("aerrnav").setLevel(logging.ERROR)
+    preset, noisy = RUNS[run_name]
+    scene = generate_house(house_seed, HouseConfig(n_floors=(2, 3)))
+    sim = EmbeddedSim(scene, _sim_config(width, height))
+    rows = []
+    for episode in episodes:
+        agent = make_agent(scene, preset, noisy, house_seed)
+        run = run_episode(sim, agent, episode, 0.1)
+        compute = [r.compute_ms for r in agent.state.records]
+        row = run.result.to_dict() | {"run": run_name, "house": house_seed, "agent_step_ms": statistics.median(compute),
+                                      "errors": agent.state.errors, "final_mode": agent.state.mode.value,
+                                      "modes": dict(Counter(r.mode for r in agent.state.records)),
+                                      "floors_reached": sorted({r.floor_id for r in agent.state.records if r.floor_id is not None})}
+        rows.append(row)
+        with open(out_file, "a") as f:
+            f.write(json.dumps(row) + "\n")
+    return rows
+
+
+def failure_cause(row: dict) -> str:
+    """Why an episode failed, from its record."""
+    if row["success"]:
+        return "success"
+    if row["final_mode"] == "navigate" or row.get("stopped") and row["final_mode"] == "done" and row["modes"].get("navigate"):
+        return "stopped or ran out near a wrong or unreached target"
+    if row["inter_floor"] and len(row["floors_reached"]) <= 1:
+        return "never left the start floor"
+    if row["final_mode"] in ("explore", "recover", "spin"):
+        return "budget spent exploring"
+    if row["final_mode"] == "climb":
+        return "stuck on stairs"
+    if row["final_mode"] == "done":
+        return "gave up (nothing left to explore)"
+    return row["final_mode"]
+
+
+def summary_of(rows: list[dict]) -> dict[str, float]:
+    from aerrnav.datasets.metrics import EpisodeResult, summarize
+
+    s = summarize([EpisodeResult.from_dict({k: v for k, v in r.items() if k in EpisodeResult.__dataclass_fields__})
+                   for r in rows])
+    return {"sr": s["sr"], "spl": s["spl"], "inter_floor_sr": s["inter_floor_sr"], "intra_floor_sr": s["intra_floor_sr"],
+            "episodes": s["episodes"], "inter_floor_episodes": s["inter_floor_episodes"]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=200, help="Seed of the first house.")
+    parser.add_argument("--houses", type=int, default=9, help="Houses (2–3 floors).")
+    parser.add_argument("--episodes", type=int, default=12, help="Episodes per house.")
+    parser.add_argument("--inter-floor-share", type=float, default=0.5, help="Wanted share of inter-floor episodes.")
+    parser.add_argument("--width", type=int, default=160, help="Image width (px) of the agent's camera.")
+    parser.add_argument("--height", type=int, default=120, help="Image height (px).")
+    parser.add_argument("--runs", default=",".join(RUNS), help="Comma-separated runs: " + ", ".join(RUNS))
+    parser.add_argument("--workers", type=int, default=2, help="Processes.")
+    parser.add_argument("--out", type=Path, default=Path("out/bench_agent"), help="Folder for the per-episode JSONL.")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    args.out.mkdir(parents=True, exist_ok=True)
+    out_file = str(args.out / f"episodes_seed{args.seed}.jsonl")
+    Path(out_file).write_text("")
+    t0 = time.time()
+    houses = make_episodes(args.seed, args.houses, args.episodes, args.inter_floor_share, args.width, args.height)
+    runs = [r for r in args.runs.split(",") if r]
+    jobs = [(seed, episodes, run, args.width, args.height, out_file) for run in runs for seed, episodes in houses]
+    with ProcessPoolExecutor(args.workers) as pool:
+        results = [row for rows in pool.map(run_house, jobs) for row in rows]
+    by_run = {run: [r for r in results if r["run"] == run] for run in runs}
+    summaries = {run: summary_of(rows) for run, rows in by_run.items() if rows}
+    for run, s in summaries.items():
+        causes = Counter(failure_cause(r) for r in by_run[run] if not r["success"])
+        print(f"{run:17s} SR {s['sr']:.3f} SPL {s['spl']:.3f} inter-floor SR {s['inter_floor_sr']} "
+              f"intra-floor SR {s['intra_floor_sr']} ({s['episodes']} episodes); failures: {dict(causes)}")
+    main_rows = by_run.get("aerr", [])
+    figures = {
+        "episodes": summaries.get("aerr", {}).get("episodes", 0),
+        "inter_floor_share": (summaries["aerr"]["inter_floor_episodes"] / max(1, summaries["aerr"]["episodes"]))
+        if "aerr" in summaries else 0.0,
+        "sr": summaries.get("aerr", {}).get("sr"), "spl": summaries.get("aerr", {}).get("spl"),
+        "inter_floor_sr": summaries.get("aerr", {}).get("inter_floor_sr"),
+        "noisy_sr": summaries.get("aerr_noisy", {}).get("sr"),
+        "nearest_frontier_sr": summaries.get("nearest_frontier", {}).get("sr"),
+        "nearest_frontier_inter_floor_sr": summaries.get("nearest_frontier", {}).get("inter_floor_sr"),
+        "greedy_value_sr": summaries.get("greedy_value", {}).get("sr"),
+        "greedy_value_inter_floor_sr": summaries.get("greedy_value", {}).get("inter_floor_sr"),
+        "agent_step_ms": statistics.median([r["agent_step_ms"] for r in main_rows]) if main_rows else None,
+        "agent_errors": sum(r["errors"] for r in results),
+        "image_px": [args.width, args.height],
+        "wall_s": round(time.time() - t0, 1),
+    }
+    print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in figures.items()}))
+
+
+if __name__ == "__main__":
+    main()
