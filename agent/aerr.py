@@ -144,6 +144,7 @@ class AgentState:
     climb_pitch: int = 0
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     explored_floors: set[int] = field(default_factory=set)
+    bump_queue: list[Action] = field(default_factory=list)
     errors: int = 0
     records: list[StepRecord] = field(default_factory=list)
 
@@ -221,9 +222,16 @@ class AerrAgent:
         s.positions_xy.append((float(xy[0]), float(xy[1])))
         layers = self.mapper.map[s.floor_id] if self.mapper.map is not None and s.floor_id in self.mapper.map else None
         ctx = _Step(obs, xy, pose.yaw_rad, layers, hfov_rad_from_K(obs.K, obs.depth_m.shape[1]))
-        if obs.collided and layers is not None and s.mode is not Mode.CLIMB and s.records \
-                and s.records[-1].action == Action.MOVE_FORWARD.name:
-            layers.mark_blocked(xy, pose.yaw_rad, self.body.radius_m, self.body.forward_step_m)
+        bumped = obs.collided and layers is not None and s.records and s.records[-1].action == Action.MOVE_FORWARD.name
+        if bumped and s.mode in (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE):
+            # A blocked step (a door jamb the map placed a few cm off, a low or thin object): side-step
+            # toward the more open side, then the follower re-aims. Marking the map instead would
+            # seal narrow doorways.
+            s.bump_queue = self._side_step(ctx)
+        if s.bump_queue and s.mode in (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE):
+            self._perceive(ctx, update.new_doors)
+            ctx.events.append("bump")
+            return s.bump_queue.pop(0), ctx
         self._perceive(ctx, update.new_doors)
         for _ in range(4):  # an event switches mode; the new mode acts in the same step
             action, event = self._handlers[s.mode](ctx)
@@ -468,6 +476,19 @@ class AerrAgent:
                 return actions
         return near_recovery_actions(layers, ctx.xy, ctx.yaw, goal, self.config.recovery, self.body)
 
+    def _side_step(self, ctx: _Step) -> list[Action]:
+        """Turn 30° toward the side with the longer free run, step, turn back."""
+        from aerrnav.planning.paths import free_run_m
+
+        layers = ctx.layers
+        assert layers is not None
+        turn = math.radians(self.body.turn_angle_deg)
+        left = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw + turn, self.body.radius_m, 1.0)
+        right = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw - turn, self.body.radius_m, 1.0)
+        if left >= right:
+            return [Action.TURN_LEFT, Action.MOVE_FORWARD, Action.TURN_RIGHT]
+        return [Action.TURN_RIGHT, Action.MOVE_FORWARD, Action.TURN_LEFT]
+
     def _free_directions(self, ctx: _Step) -> tuple[str, ...]:
         from aerrnav.planning.paths import free_run_m
 
@@ -490,7 +511,7 @@ class AerrAgent:
         s.navigate_steps += 1
         ctx.record["frontier_xy"] = tuple(float(v) for v in target.center_xyz[:2])
         if target.distance_xy_m(ctx.xy) <= c.stop_radius_m:
-            return Action.STOP, None
+            return None, "reached"
         if s.navigate_steps > c.navigate_max_steps:
             self.targets.reject(target)
             s.navigate = None
@@ -508,7 +529,7 @@ class AerrAgent:
         action = self._move_to(ctx, goal)
         if action is None:
             if target.distance_xy_m(ctx.xy) <= 1.0:  # as close as the map lets it get: within a view point's reach
-                return Action.STOP, None
+                return None, "reached"
             self.targets.reject(target)
             s.navigate = None
             return None, "target_rejected"

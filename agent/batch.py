@@ -36,7 +36,9 @@ def resolve_scene_path(scene_id: str, scenes_dir: Path | None) -> Path:
 def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
     if config.agent == "oracle":
         return OracleAgent(sim.navgraph, config.sim.body, config.success_distance_m)
-    raise ValueError(f"unknown agent {config.agent!r}")
+    from aerrnav.agent.factory import make_aerr_agent
+
+    return make_aerr_agent(sim.scene, config.agent, config.noisy_detector, config.seed)
 
 
 def read_results(path: Path) -> list[EpisodeResult]:

@@ -23,7 +23,11 @@ class RunConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    agent: Literal["oracle"] = Field("oracle", description="Which agent runs the episodes.")
+    agent: Literal["oracle", "aerr", "exp", "exp_rec", "exp_rem", "fixed_no_mllm", "dynamic_no_mllm",
+                   "nearest_frontier", "greedy_value"] = Field(
+        "oracle", description="Which agent runs the episodes: the oracle or an AERR preset (agent/aerr_config.py)."
+    )
+    noisy_detector: bool = Field(False, description="AERR presets: the embedded detector with its noise model.")
     success_distance_m: float = Field(
         0.1, gt=0, description="STOP within this geodesic distance of a view point succeeds (m); paper/ASCENT 0.1."
     )

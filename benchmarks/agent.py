@@ -54,27 +54,10 @@ def make_episodes(seed: int, houses: int, per_house: int, share: float, width: i
     return out
 
 
-def make_agent(scene, preset: str, noisy: bool, seed: int):
-    from aerrnav.agent.aerr import AerrAgent
-    from aerrnav.agent.aerr_config import PRESETS
-    from aerrnav.agent.perception import (
-        CommonsenseReasoner,
-        DetectorNoise,
-        SemanticDetector,
-        SemanticRoomClassifier,
-        SemanticScorer,
-        SemanticTagger,
-    )
-
-    categories = {k: v.category for k, v in scene.instances.items()}
-    noise = DetectorNoise() if noisy else DetectorNoise.perfect()
-    return AerrAgent(PRESETS[preset], SemanticDetector(categories, noise, seed), SemanticScorer(categories),
-                     SemanticRoomClassifier(categories), SemanticTagger(categories), CommonsenseReasoner(), categories)
-
-
 def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
     """Run one preset on one house's episodes; per-episode dicts (also appended to the JSONL file)."""
     from aerrnav.agent.evaluation import run_episode
+    from aerrnav.agent.factory import make_aerr_agent
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.simulator import EmbeddedSim
 
@@ -85,7 +68,7 @@ def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
     sim = EmbeddedSim(scene, _sim_config(width, height))
     rows = []
     for episode in episodes:
-        agent = make_agent(scene, preset, noisy, house_seed)
+        agent = make_aerr_agent(scene, preset, noisy, house_seed)
         run = run_episode(sim, agent, episode, 0.1)
         compute = [r.compute_ms for r in agent.state.records]
         row = run.result.to_dict() | {"run": run_name, "house": house_seed, "agent_step_ms": statistics.median(compute),
@@ -99,20 +82,16 @@ def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
 
 
 def failure_cause(row: dict) -> str:
-    """Why an episode failed, from its record."""
+    """Why an episode failed, from its record (final mode, floors reached, STOP called)."""
     if row["success"]:
         return "success"
-    if row["final_mode"] == "navigate" or row.get("stopped") and row["final_mode"] == "done" and row["modes"].get("navigate"):
-        return "stopped or ran out near a wrong or unreached target"
-    if row["inter_floor"] and len(row["floors_reached"]) <= 1:
+    if row["inter_floor"] and len(row["floors_reached"]) <= 1 and not row["stop_called"]:
         return "never left the start floor"
-    if row["final_mode"] in ("explore", "recover", "spin"):
-        return "budget spent exploring"
-    if row["final_mode"] == "climb":
-        return "stuck on stairs"
-    if row["final_mode"] == "done":
-        return "gave up (nothing left to explore)"
-    return row["final_mode"]
+    if row["stop_called"] and row["final_mode"] == "done" and row["modes"].get("navigate"):
+        return "stopped at a target outside the success radius (or a false one)"
+    if row["stop_called"]:
+        return "gave up: nothing left to explore"
+    return f"step budget spent in {row['final_mode']}"
 
 
 def summary_of(rows: list[dict]) -> dict[str, float]:

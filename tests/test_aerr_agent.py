@@ -1,0 +1,239 @@
+"""The AERR state machine: one test per transition, error handling, budget, determinism."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from aerrnav.agent.aerr import TRANSITIONS, AerrAgent, Mode
+from aerrnav.agent.factory import make_aerr_agent
+from aerrnav.agent.targets import TargetCandidate
+from aerrnav.datasets.env import Action
+from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.houses import HouseConfig, generate_house
+from aerrnav.datasets.simulator import EmbeddedSim, SimConfig
+from aerrnav.mapping3d.stairs import StairDetection
+
+TESTED: set[tuple[Mode, str]] = set()
+
+
+def _covers(mode: Mode, event: str) -> None:
+    TESTED.add((mode, event))
+
+
+@pytest.fixture(scope="module")
+def world():
+    scene = generate_house(1, HouseConfig(n_floors=(2, 2)))
+    sim = EmbeddedSim(scene, SimConfig(width_px=160, height_px=120))
+    room = max((r for r in scene.rooms if r.floor == 0), key=lambda r: len(r.polygon_xy))
+    centre = np.mean(np.array(room.polygon_xy), axis=0)
+    graph = sim.navgraph
+    on_floor = np.flatnonzero(np.abs(graph.node_xyz[:, 2] - scene.floors[0].z_m) < 0.05)
+    start = graph.node_xyz[on_floor[np.argmin(np.linalg.norm(graph.node_xyz[on_floor, :2] - centre, axis=1))]]
+    episode = Episode("t0", scene.name, tuple(float(v) for v in start), 0.0, "piano", (), 10.0, 10.0)
+    return scene, sim, episode
+
+
+def _agent(world, preset: str = "aerr") -> tuple[AerrAgent, object]:
+    scene, sim, episode = world
+    agent = make_aerr_agent(scene, preset)
+    agent.reset(episode)
+    observation = sim.reset(episode)
+    while agent.mapper.floor_id is None and agent.state.step < 12:  # look around until the floor is seen
+        observation = sim.step(agent.act(observation))
+    return agent, observation
+
+
+def _warm(agent: AerrAgent, sim, observation, steps: int):
+    for _ in range(steps):
+        observation = sim.step(agent.act(observation))
+    return observation
+
+
+def _ctx(agent: AerrAgent, observation):
+    """The per-step context after mapping one more frame (what a handler sees)."""
+    from aerrnav.agent.aerr import _Step
+    from aerrnav.mapping3d.layers import hfov_rad_from_K
+
+    update = agent.mapper.step(observation.depth_m, observation.K, observation.T_world_cam, observation.rgb)
+    agent.state.floor_id = update.floor_id
+    layers = agent.mapper.map[update.floor_id] if update.floor_id is not None else None
+    xy = np.array(observation.pose.xyz_world[:2])
+    return _Step(observation, xy, observation.pose.yaw_rad, layers, hfov_rad_from_K(observation.K, 160))
+
+
+def _confirmed_target(agent: AerrAgent, xy, distance_m: float) -> TargetCandidate:
+    point = np.array([[xy[0] + distance_m, xy[1], 0.5]])
+    candidate = TargetCandidate(0, "piano", point, agent.state.floor_id, {1, 2}, 0.9)
+    agent.targets.candidates.append(candidate)
+    return candidate
+
+
+def test_spin_then_explore(world) -> None:
+    agent, obs = _agent(world)
+    _warm(agent, world[1], obs, 13 - agent.state.step)
+    assert agent.state.records[11].mode == "spin" and "spin_done" in agent.state.records[12].events
+    assert agent.state.mode in (Mode.EXPLORE, Mode.RECOVER, Mode.NAVIGATE)
+    _covers(Mode.SPIN, "spin_done")
+
+
+@pytest.mark.parametrize("mode", [Mode.SPIN, Mode.EXPLORE, Mode.RECOVER, Mode.REMINISCE])
+def test_confirmed_target_switches_to_navigate(world, mode: Mode) -> None:
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    _confirmed_target(agent, ctx.xy, 2.0)
+    agent.state.mode = mode
+    assert agent._handlers[mode](ctx) == (None, "target_confirmed")
+    assert TRANSITIONS[(mode, "target_confirmed")] is Mode.NAVIGATE
+    _covers(mode, "target_confirmed")
+
+
+def test_explore_stuck_and_no_frontiers(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    agent.state.mode = Mode.EXPLORE
+    frontiers = agent._frontiers(ctx)
+    assert frontiers, "after the first look around there are frontiers"
+    from aerrnav.planning.objective import FrontierChoice
+
+    agent.state.goal = FrontierChoice(0, frontiers[0].xy_m, 1.0, False)
+    n = agent.config.recovery.n_rec
+    agent.state.positions_xy = [tuple(ctx.xy)] * n
+    for record in agent.state.records[-n:]:
+        record.action = Action.MOVE_FORWARD.name
+    agent.state.records += agent.state.records[-1:] * max(0, n - len(agent.state.records))
+    assert agent._explore(ctx) == (None, "stuck")
+    _covers(Mode.EXPLORE, "stuck")
+    agent._frontiers = lambda ctx: []  # type: ignore[method-assign]
+    assert agent._explore(ctx) == (None, "no_frontiers")
+    _covers(Mode.EXPLORE, "no_frontiers")
+
+
+def test_recover_far_uses_waypoints_then_returns(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    from aerrnav.planning.objective import FrontierChoice
+
+    frontiers = agent._frontiers(ctx)
+    far = max(frontiers, key=lambda f: math.dist(f.xy_m, ctx.xy))
+    agent.state.goal = FrontierChoice(0, far.xy_m, 1.0, False)
+    agent.state.mode = Mode.RECOVER
+    agent._enter(Mode.RECOVER, ctx)
+    action, event = agent._recover(ctx)
+    assert (event is None and action is not None) or event == "recovered"
+    assert ctx.record["reasoner"].startswith("recover far" if math.dist(far.xy_m, ctx.xy) > 2.0 else "recover near")
+    agent.state.recover_waypoints, agent.state.recover_queue = [], []
+    assert agent._recover(ctx) == (None, "recovered")
+    _covers(Mode.RECOVER, "recovered")
+
+
+def _stair_at(xy, lower: int | None, upper: int | None) -> StairDetection:
+    x, y = float(xy[0]), float(xy[1])
+    return StairDetection(lower, upper, np.array([[x, y], [x + 1, y], [x + 1, y + 1], [x, y + 1]]), np.zeros((0, 2), int),
+                          (x, y, 0.0), (x + 0.1, y, 3.0), 0.0, 0.0, 0.17, 0.28, 10, (0.17, 2.8), 0.9,
+                          np.array([[x + 0.05, y, 0.17]]))
+
+
+def test_reminisce_events(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    agent.state.mode = Mode.REMINISCE
+    agent._enter(Mode.REMINISCE, ctx)
+    assert agent._reminisce(ctx) == (None, "new_frontiers")
+    _covers(Mode.REMINISCE, "new_frontiers")
+
+    agent._frontiers = lambda ctx: []  # type: ignore[method-assign]
+    agent._enter(Mode.REMINISCE, ctx)
+    floor = agent.state.floor_id
+    agent.mapper.stairs = [_stair_at(ctx.xy, floor, None)]
+    assert agent._reminisce(ctx) == (None, "stairs_reached")
+    assert agent.state.climb is not None
+    _covers(Mode.REMINISCE, "stairs_reached")
+
+    agent.mapper.stairs = []
+    agent._enter(Mode.REMINISCE, ctx)
+    agent.keypoints = type(agent.keypoints)()  # no keypoints to revisit
+    assert agent._reminisce(ctx) == (None, "exhausted")
+    assert TRANSITIONS[(Mode.REMINISCE, "exhausted")] is Mode.DONE
+    _covers(Mode.REMINISCE, "exhausted")
+
+
+def test_climb_arrives_or_fails(world) -> None:
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    # Climbing from floor 7 up to this floor: the stair's top entry is where the agent stands.
+    box = _stair_at(ctx.xy - np.array([1.0, 0.0]), 7, s.floor_id)
+    s.climb = StairDetection(7, s.floor_id, box.footprint_xy_m, box.cells_ij, (ctx.xy[0] - 1.0, ctx.xy[1], 0.0),
+                             (ctx.xy[0], ctx.xy[1], 0.0), 0.0, 0.0, 0.17, 0.28, 10, (0.17, 2.8), 0.9,
+                             np.array([[ctx.xy[0] - 0.5, ctx.xy[1], 0.1]]))
+    s.climb_from_floor, s.climb_steps, s.climb_pitch = 7, 0, 0
+    agent.mapper.stairs = [s.climb]
+    assert agent._climb(ctx) == (None, "new_floor")
+    assert TRANSITIONS[(Mode.CLIMB, "new_floor")] is Mode.SPIN
+    _covers(Mode.CLIMB, "new_floor")
+    s.climb_from_floor, s.climb_steps = s.floor_id, agent.config.climb_max_steps + 1
+    s.climb = StairDetection(s.floor_id, None, s.climb.footprint_xy_m, s.climb.cells_ij, (ctx.xy[0] + 3, ctx.xy[1], 0.0),
+                             None, 0.0, 0.0, 0.17, 0.28, 3, (0.17, 0.6), 0.5, np.array([[ctx.xy[0] + 3.5, ctx.xy[1], 0.2]]))
+    agent.mapper.stairs = [s.climb]
+    assert agent._climb(ctx) == (None, "climb_failed")
+    _covers(Mode.CLIMB, "climb_failed")
+
+
+def test_navigate_reached_or_rejected(world) -> None:
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    agent.state.mode = Mode.NAVIGATE
+    assert agent._navigate(ctx) == (None, "target_rejected")
+    _covers(Mode.NAVIGATE, "target_rejected")
+    _confirmed_target(agent, ctx.xy, 0.5)
+    assert agent._navigate(ctx) == (None, "reached")
+    assert TRANSITIONS[(Mode.NAVIGATE, "reached")] is Mode.DONE
+    assert agent._done(ctx) == (Action.STOP, None)
+    _covers(Mode.NAVIGATE, "reached")
+
+
+def test_every_transition_has_a_test() -> None:
+    assert set(TRANSITIONS) == TESTED, set(TRANSITIONS) ^ TESTED
+
+
+def test_a_failing_step_is_logged_counted_and_safe(world) -> None:
+    agent, obs = _agent(world)
+
+    def boom(ctx):
+        raise ValueError("reasoner answered garbage")
+
+    agent._handlers[Mode.SPIN] = boom
+    assert agent.act(obs) is Action.TURN_LEFT
+    assert agent.state.errors == 1 and "garbage" in agent.state.records[-1].error
+
+
+def test_budget_is_respected(world) -> None:
+    scene, sim, episode = world
+    agent = make_aerr_agent(scene, "aerr")
+    agent.config = agent.config.model_copy(update={"K_max": 5})
+    agent.reset(episode)
+    obs = sim.reset(episode)
+    actions = []
+    for _ in range(5):
+        actions.append(agent.act(obs))
+        obs = sim.step(actions[-1]) if actions[-1] is not Action.STOP else obs
+    assert actions[-1] is Action.STOP and Action.STOP not in actions[:-1]
+
+
+def test_same_seed_same_trajectory(world) -> None:
+    runs = []
+    for _ in range(2):
+        agent, obs = _agent(world)
+        actions = []
+        for _ in range(30):
+            action = agent.act(obs)
+            actions.append(action)
+            obs = world[1].step(action)
+        runs.append(actions)
+    assert runs[0] == runs[1]
+    assert all(r.compute_ms > 0 for r in agent.state.records)
