@@ -112,6 +112,8 @@ class Mapper:
         up = up_facing_mask(points, valid, float(T[2, 3]), c.max_slope_deg)
         touched = self.surfaces.add(points[up])
         new_floors = self._update_floors()
+        if not self.floor_registry.floors and c.camera_height_m is not None:
+            new_floors = self._seed_floor(float(T[2, 3]) - c.camera_height_m)
         self.floor_id = self._floor_of_camera(T)
         clock.lap("floors")
         observed = points[valid]
@@ -161,6 +163,15 @@ class Mapper:
                 self.map.add_floor(floor.floor_id, floor.z_m)
         for floor in new:
             log.info("new floor %d at z = %.2f m (%.1f m² seen)", floor.floor_id, floor.z_m, floor.area_m2)
+        return new
+
+    def _seed_floor(self, foot_z_m: float) -> list[FloorLevel]:
+        """An agent with a known camera height stands on a floor: its first one, before any is seen."""
+        assert self.map is not None
+        new = self.floor_registry.update([(foot_z_m, 0.0)])
+        for floor in new:
+            self.map.add_floor(floor.floor_id, floor.z_m)
+            log.info("floor %d seeded at the agent's feet, z = %.2f m", floor.floor_id, floor.z_m)
         return new
 
     def _floor_of_camera(self, T_world_cam: NDArray[np.float64]) -> int | None:
