@@ -145,6 +145,7 @@ class AgentState:
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     explored_floors: set[int] = field(default_factory=set)
     bump_queue: list[Action] = field(default_factory=list)
+    bumps: int = 0
     errors: int = 0
     records: list[StepRecord] = field(default_factory=list)
 
@@ -223,11 +224,14 @@ class AerrAgent:
         layers = self.mapper.map[s.floor_id] if self.mapper.map is not None and s.floor_id in self.mapper.map else None
         ctx = _Step(obs, xy, pose.yaw_rad, layers, hfov_rad_from_K(obs.K, obs.depth_m.shape[1]))
         bumped = obs.collided and layers is not None and s.records and s.records[-1].action == Action.MOVE_FORWARD.name
+        if not obs.collided and s.records and s.records[-1].action == Action.MOVE_FORWARD.name:
+            s.bumps = 0
         if bumped and s.mode in (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE):
             # A blocked step (a door jamb the map placed a few cm off, a low or thin object): side-step
-            # toward the more open side, then the follower re-aims. Marking the map instead would
-            # seal narrow doorways.
-            s.bump_queue = self._side_step(ctx)
+            # toward the more open side, then the follower re-aims; repeated bumps turn further away.
+            # Marking the map instead would seal narrow doorways.
+            s.bumps += 1
+            s.bump_queue = self._side_step(ctx, s.bumps)
         if s.bump_queue and s.mode in (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE):
             self._perceive(ctx, update.new_doors)
             ctx.events.append("bump")
@@ -352,10 +356,16 @@ class AerrAgent:
             s.goal = None
             return Action.TURN_LEFT, None
         action = self._move_to(ctx, np.array(choice.xy_m))
-        if action is None:  # reached, or unreachable: either way this frontier is done
-            if math.dist(ctx.xy, choice.xy_m) <= c.frontier_reached_m:
+        if action is None:
+            # Reached: the view from here usually clears it; a frontier reached twice, or one
+            # without a path three times, is dropped (a drop also hides frontiers close to it).
+            key = (round(choice.xy_m[0] * 2), round(choice.xy_m[1] * 2))
+            reached = math.dist(ctx.xy, choice.xy_m) <= c.frontier_reached_m
+            if reached:
                 self._add_open_view_keypoint(ctx)
-            self._drop(choice.xy_m)
+            s.goal_failures[key] = s.goal_failures.get(key, 0) + (2 if reached else 1)
+            if s.goal_failures[key] >= 3:
+                self._drop(choice.xy_m)
             s.goal = None
             return Action.TURN_LEFT, None
         return action, None
@@ -476,18 +486,21 @@ class AerrAgent:
                 return actions
         return near_recovery_actions(layers, ctx.xy, ctx.yaw, goal, self.config.recovery, self.body)
 
-    def _side_step(self, ctx: _Step) -> list[Action]:
-        """Turn 30° toward the side with the longer free run, step, turn back."""
+    def _side_step(self, ctx: _Step, bumps: int) -> list[Action]:
+        """Turn toward the side with the longer free run and step: 30° on a first bump, 60° on a
+        second, 90° on a third, then turn around."""
         from aerrnav.planning.paths import free_run_m
 
         layers = ctx.layers
         assert layers is not None
         turn = math.radians(self.body.turn_angle_deg)
-        left = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw + turn, self.body.radius_m, 1.0)
-        right = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw - turn, self.body.radius_m, 1.0)
-        if left >= right:
-            return [Action.TURN_LEFT, Action.MOVE_FORWARD, Action.TURN_RIGHT]
-        return [Action.TURN_RIGHT, Action.MOVE_FORWARD, Action.TURN_LEFT]
+        n_turns = 6 if bumps >= 4 else bumps
+        left = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw + n_turns * turn, self.body.radius_m, 1.0)
+        right = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw - n_turns * turn, self.body.radius_m, 1.0)
+        if bumps % 2 == 0:  # alternate sides when the first choice bumped too
+            left, right = right, left
+        side = Action.TURN_LEFT if left >= right else Action.TURN_RIGHT
+        return [side] * n_turns + [Action.MOVE_FORWARD]
 
     def _free_directions(self, ctx: _Step) -> tuple[str, ...]:
         from aerrnav.planning.paths import free_run_m

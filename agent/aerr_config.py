@@ -58,7 +58,7 @@ class AerrConfig(BaseModel):
     frontier_reached_m: float = Field(default=0.5, gt=0, description="A frontier goal this close is reached (m).")
     max_steps_per_goal: int = Field(default=80, ge=1, description="Steps toward one frontier before it is dropped.")
     max_frontier_failures: int = Field(default=2, ge=1, description="Recoveries on one frontier before it is dropped.")
-    dropped_radius_m: float = Field(default=0.75, gt=0, description="Frontiers this close to a dropped one stay dropped (m).")
+    dropped_radius_m: float = Field(default=0.4, gt=0, description="Frontiers this close to a dropped one stay dropped (m).")
     slow_thinking_cooldown_steps: int = Field(
         default=15, ge=1, description="Steps between two slow-thinking calls (a doorframe stays in view a while)."
     )
