@@ -9,11 +9,10 @@ not a baseline.
 
 from __future__ import annotations
 
-import heapq
 import logging
-import math
 
 import numpy as np
+from aerrnav.datasets.action_search import plan_actions
 from aerrnav.datasets.env import Action, AgentBody, Observation
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.goal_distance import GoalDistance
@@ -57,7 +56,6 @@ class OracleAgent:
     def _search(self, xyz: np.ndarray, yaw_rad: float) -> tuple[list[Action], list[tuple[float, float, float]]]:
         """Weighted A* from (xyz, yaw); returns actions and the pose point expected before each."""
         assert self.goal is not None, "reset() first"
-        n_headings = round(360.0 / self.body.turn_angle_deg)
         step = self.body.forward_step_m
         # Heuristic in steps: geodesic / step length. It overestimates a little on stairs (a step
         # there shortens the 3D geodesic by up to hypot(step, climb)); with the weight this is a
@@ -66,57 +64,15 @@ class OracleAgent:
         per_step = step
         goal = self.goal
 
-        # Poses closer than a state cell with the same heading count as one search state: the
-        # lattice of reachable positions is nearly continuous, and without merging the search
-        # drowns in near-duplicates on long routes. The plan stays exact: each state keeps the
-        # true position it was first reached at, and moves are re-simulated from it.
-        cell = self.state_cell_m
-
-        def key(p: tuple[float, float, float], k: int) -> tuple[int, int, int]:
-            return math.floor(p[0] / cell), math.floor(p[1] / cell), k % n_headings
-
-        def h(p: tuple[float, float, float]) -> float:
-            return goal.at(np.array(p)) / per_step
-
-        start = (float(xyz[0]), float(xyz[1]), float(xyz[2]))
-        open_heap: list[tuple[float, int, tuple[float, float, float], int]] = [(h(start), 0, start, 0)]
-        parent: dict[tuple[int, int, int], tuple[tuple[int, int, int] | None, Action | None, tuple[float, float, float]]] = {
-            key(start, 0): (None, None, start)
-        }
-        cost = {key(start, 0): 0}
-        expansions = 0
-        while open_heap and expansions < self.max_expansions:
-            _, g, p, k = heapq.heappop(open_heap)
-            node_key = key(p, k)
-            if g > cost[node_key]:
-                continue
-            expansions += 1
-            if goal.at(np.array(p)) < self.success_distance_m:
-                return self._unwind(parent, node_key)
-            yaw = yaw_rad + k * math.radians(self.body.turn_angle_deg)
-            successors: list[tuple[Action, tuple[float, float, float], int]] = [
-                (Action.TURN_LEFT, p, k + 1), (Action.TURN_RIGHT, p, k - 1)]
-            moved = self.navgraph.try_move(np.array(p), np.array([p[0] + step * math.cos(yaw), p[1] + step * math.sin(yaw)]))
-            if moved is not None:
-                successors.append((Action.MOVE_FORWARD, (float(moved[0]), float(moved[1]), float(moved[2])), k))
-            for action, q, kq in successors:
-                q_key = key(q, kq)
-                if g + 1 < cost.get(q_key, math.inf):
-                    cost[q_key] = g + 1
-                    parent[q_key] = (node_key, action, q)
-                    heapq.heappush(open_heap, (g + 1 + self.heuristic_weight * h(q), g + 1, q, kq))
-        log.warning("oracle: no plan found after %d expansions", expansions)
-        return [], []
-
-    @staticmethod
-    def _unwind(parent, node_key) -> tuple[list[Action], list[tuple[float, float, float]]]:
-        actions: list[Action] = [Action.STOP]
-        points: list[tuple[float, float, float]] = [parent[node_key][2]]
-        while True:
-            prev_key, action, _ = parent[node_key]
-            if prev_key is None:
-                break
-            actions.append(action)
-            points.append(parent[prev_key][2])
-            node_key = prev_key
-        return actions[::-1], points[::-1]
+        # Poses in one state cell with the same heading are one search state: the lattice of
+        # reachable positions is nearly continuous, and without merging the search drowns in
+        # near-duplicates on long routes. The plan stays exact (see datasets/action_search.py).
+        found = plan_actions(self.navgraph, self.body, (float(xyz[0]), float(xyz[1]), float(xyz[2])), yaw_rad,
+                             lambda p: goal.at(np.array(p)) / per_step,
+                             lambda p: goal.at(np.array(p)) < self.success_distance_m,
+                             self.heuristic_weight, self.max_expansions, self.state_cell_m)
+        if found is None:
+            log.warning("oracle: no plan found after %d expansions", self.max_expansions)
+            return [], []
+        actions, points, end = found
+        return [*actions, Action.STOP], [*points, end]

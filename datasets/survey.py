@@ -26,7 +26,6 @@ Everything is deterministic for a `SurveyConfig.seed` (start pose and spin direc
 from __future__ import annotations
 
 import enum
-import heapq
 import logging
 import math
 from collections.abc import Callable, Iterator
@@ -34,6 +33,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
 import numpy as np
+from aerrnav.datasets.action_search import plan_actions
 from aerrnav.datasets.env import Action, AgentBody, Observation, Pose
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.navgraph import NavGraph
@@ -691,12 +691,7 @@ class SurveyAgent:
         dist, _ = self._field(target.node)
         d0 = self._distance(dist, xyz)
         goal_d = max(0.0, d0 - self.config.recover_gain_m) if math.isfinite(d0) else 0.0
-        n_headings = round(2.0 * math.pi / self._turn_rad)
-        step = self.body.forward_step_m
-        per_step = math.hypot(step, self.body.max_climb_m)
-
-        def key(p: tuple[float, float, float], k: int) -> tuple[int, int, int]:
-            return round(p[0] * 1000), round(p[1] * 1000), k % n_headings
+        per_step = math.hypot(self.body.forward_step_m, self.body.max_climb_m)
 
         def h(p: tuple[float, float, float]) -> float:
             d = self._distance(dist, np.array(p))
@@ -707,50 +702,13 @@ class SurveyAgent:
                 return True
             return self._distance(dist, np.array(p)) <= goal_d
 
-        start = (float(xyz[0]), float(xyz[1]), float(xyz[2]))
-        heap: list[tuple[float, int, int, tuple[float, float, float], int]] = [(h(start), 0, 0, start, 0)]
-        parent: dict[tuple[int, int, int], tuple[tuple[int, int, int] | None, Action | None,
-                                                 tuple[float, float, float]]] = {key(start, 0): (None, None, start)}
-        cost = {key(start, 0): 0}
-        expansions = 0
-        tie = 0
-        while heap and expansions < self.config.astar_max_expansions:
-            _, g, _, p, k = heapq.heappop(heap)
-            node_key = key(p, k)
-            if g > cost[node_key]:
-                continue
-            expansions += 1
-            if g > 0 and reached(p):
-                return _unwind(parent, node_key)
-            yaw = yaw_rad + k * self._turn_rad
-            successors: list[tuple[Action, tuple[float, float, float], int]] = [
-                (Action.TURN_LEFT, p, k + 1), (Action.TURN_RIGHT, p, k - 1)]
-            moved = self.navgraph.try_move(np.array(p), np.array([p[0] + step * math.cos(yaw),
-                                                                  p[1] + step * math.sin(yaw)]))
-            if moved is not None:
-                successors.append((Action.MOVE_FORWARD, (float(moved[0]), float(moved[1]), float(moved[2])), k))
-            for action, q, kq in successors:
-                q_key = key(q, kq)
-                if g + 1 < cost.get(q_key, math.inf):
-                    cost[q_key] = g + 1
-                    parent[q_key] = (node_key, action, q)
-                    tie += 1
-                    heapq.heappush(heap, (g + 1 + self.config.astar_heuristic_weight * h(q), g + 1, tie, q, kq))
-        log.info("survey: A* found no plan in %d expansions", expansions)
-        return [], []
-
-
-def _unwind(parent, node_key) -> tuple[list[Action], list[tuple[float, float, float]]]:
-    actions: list[Action] = []
-    points: list[tuple[float, float, float]] = []
-    while True:
-        prev_key, action, _ = parent[node_key]
-        if prev_key is None:
-            break
-        actions.append(action)
-        points.append(parent[prev_key][2])
-        node_key = prev_key
-    return actions[::-1], points[::-1]
+        found = plan_actions(self.navgraph, self.body, (float(xyz[0]), float(xyz[1]), float(xyz[2])), yaw_rad, h,
+                             reached, self.config.astar_heuristic_weight, self.config.astar_max_expansions,
+                             state_cell_m=0.001, reached_at_start=False, tie_break="insertion", round_to_nearest=True)
+        if found is None:
+            log.info("survey: A* found no plan in %d expansions", self.config.astar_max_expansions)
+            return [], []
+        return found[0], found[1]
 
 
 # -- running a survey in the embedded simulator ------------------------------------------
