@@ -626,9 +626,10 @@ class AerrAgent:
                     for kp_id in ranked[: c.reminisce_keypoints]:
                         kp = self.keypoints.keypoint(kp_id)
                         plan.append(("keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
-        for stair in self._stairs_to_try(ctx)[:1]:
+        stairs = self._stairs_to_try(ctx)
+        for stair in stairs[:1]:
             plan.append(("stairs", tuple(float(v) for v in stair.center_xy_m)))
-        if c.use_reminiscing and c.use_reasoner and not self._stairs_to_try(ctx) and s.floor_id is not None:
+        if c.use_reminiscing and c.use_reasoner and not stairs and s.floor_id is not None:
             from aerrnav.agent.perception import keypoint_summaries
 
             summaries = keypoint_summaries(self.keypoints, s.floor_id)

@@ -92,14 +92,14 @@ def export_map(mapper: Mapper, out_dir: str | Path, timestamps_s: NDArray[np.flo
     write_tum_trajectory(out / "trajectory.txt", stamps, T)
     written += [out / "floors.json", out / "stairs.json", out / "doors.json", out / "trajectory.txt"]
     if pictures and points.shape[0]:
-        image = render_point_cloud_png(points, colors, np.maximum(floor_ids, 0), _stair_boxes(mapper.stairs, mapper),
+        image = render_point_cloud_png(points, colors, np.maximum(floor_ids, 0), _stair_boxes(mapper.stairs),
                                        T[:, :3, 3] if len(T) else None, BUILDING_CUTAWAY,
                                        [f.z_m for f in sorted(mapper.floors, key=lambda f: f.floor_id)])
         written.append(write_png(out / "overview.png", image))
     return written
 
 
-def _stair_boxes(stairs: list[StairDetection], mapper: Mapper | None = None) -> list[tuple[NDArray, float, float]]:
+def _stair_boxes(stairs: list[StairDetection]) -> list[tuple[NDArray, float, float]]:
     return [(s.footprint_xy_m, s.z_range_m[0] - s.rise_m, s.z_range_m[1] + s.rise_m) for s in stairs]
 
 

@@ -137,20 +137,6 @@ class FloorLayers:
         cv2.fillPoly(cone, [np.stack([pj, pi], axis=1).astype(np.int32)], 1)  # cv2 points are (col, row)
         self.explored |= cone.astype(bool)
 
-    def mark_blocked(self, xy_m: NDArray[np.float64], yaw_rad: float, radius_m: float, step_m: float) -> None:
-        """A forward step from `xy_m` was blocked: mark an obstacle just ahead of the agent's body.
-
-        Something the depth points missed (too low, too thin, out of view) stopped the move; the
-        cells across the body's width at `radius_m + step_m / 2` ahead become obstacles.
-        """
-        ahead = np.array([math.cos(yaw_rad), math.sin(yaw_rad)])
-        across = np.array([-ahead[1], ahead[0]])
-        offsets = np.linspace(-radius_m, radius_m, max(3, int(2 * radius_m / self.frame.cell_m) + 1))
-        points = xy_m + ahead * (radius_m + 0.5 * step_m) + offsets[:, None] * across
-        i, j, inside = self.frame.ij_from_xy(points)
-        self.obstacle_counts[i[inside], j[inside]] += self.config.min_obstacle_points
-        self._inflated = None
-
     def paint_stairs(self, mask: NDArray[np.bool_]) -> None:
         self.stairs |= mask
 

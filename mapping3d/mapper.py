@@ -193,11 +193,10 @@ class Mapper:
                       max(0, touched_ij[2] - m), min(shape[1], touched_ij[3] + m))
         found = detect_stairs(self.surfaces, self.floor_registry.floors, self.config.stairs, window)
         kept, new = _merge_stairs(self.stairs, found, window)
-        if new or len(kept) != len(self.stairs) + len(new):
-            self.stairs = kept
+        repaint = bool(new) or len(kept) != len(self.stairs)
+        self.stairs = kept
+        if repaint:
             self._paint_stairs()
-        else:
-            self.stairs = kept
         return new
 
     def _paint_stairs(self) -> None:
