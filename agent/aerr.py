@@ -23,6 +23,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
 from aerrnav.agent.perception import (
@@ -73,6 +74,7 @@ class Mode(enum.Enum):
     RECOVER = "recover"
     REMINISCE = "reminisce"
     CLIMB = "climb"
+    INSPECT = "inspect"
     NAVIGATE = "navigate"
     DONE = "done"
 
@@ -84,6 +86,9 @@ TRANSITIONS: dict[tuple[Mode, str], Mode] = {
     (Mode.EXPLORE, "target_confirmed"): Mode.NAVIGATE,
     (Mode.EXPLORE, "stuck"): Mode.RECOVER,
     (Mode.EXPLORE, "no_frontiers"): Mode.REMINISCE,
+    (Mode.EXPLORE, "drop_seen"): Mode.INSPECT,
+    (Mode.INSPECT, "inspected"): Mode.EXPLORE,
+    (Mode.INSPECT, "target_confirmed"): Mode.NAVIGATE,
     (Mode.RECOVER, "recovered"): Mode.EXPLORE,
     (Mode.RECOVER, "target_confirmed"): Mode.NAVIGATE,
     (Mode.REMINISCE, "target_confirmed"): Mode.NAVIGATE,
@@ -143,6 +148,12 @@ class AgentState:
     climb_steps: int = 0
     climb_pitch: int = 0
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
+    inspect_xy: tuple[float, float] | None = None
+    inspect_queue: list[Action] = field(default_factory=list)
+    inspect_steps: int = 0
+    inspect_spots: list[tuple[float, float]] = field(default_factory=list)
+    inspect_looked: bool = False
+    inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)
     explored_floors: set[int] = field(default_factory=set)
     bump_queue: list[Action] = field(default_factory=list)
     bumps: int = 0
@@ -182,6 +193,7 @@ class AerrAgent:
         self.keypoints = KeypointGraph()
         self._handlers = {Mode.SPIN: self._spin, Mode.EXPLORE: self._explore, Mode.RECOVER: self._recover,
                           Mode.REMINISCE: self._reminisce, Mode.CLIMB: self._climb, Mode.NAVIGATE: self._navigate,
+                          Mode.INSPECT: self._inspect,
                           Mode.DONE: self._done}
 
     # -- protocol ---------------------------------------------------------------------------
@@ -232,6 +244,9 @@ class AerrAgent:
             # Marking the map instead would seal narrow doorways.
             s.bumps += 1
             s.bump_queue = self._side_step(ctx, s.bumps)
+            if s.bumps > self.config.max_bumps_per_goal:  # the map cannot see what blocks: give the goal up
+                self._give_up_goal()
+                s.bumps = 0
         if s.bump_queue and s.mode in (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE):
             self._perceive(ctx, update.new_doors)
             ctx.events.append("bump")
@@ -260,6 +275,8 @@ class AerrAgent:
             s.reminisce_started = False
         elif mode is Mode.RECOVER:
             s.recover_steps = 0
+        elif mode is Mode.INSPECT:
+            s.inspect_queue, s.inspect_steps, s.inspect_spots, s.inspect_looked = [], 0, [], False
 
     # -- perception -------------------------------------------------------------------------
     def _perceive(self, ctx: _Step, new_doors: list) -> None:
@@ -294,7 +311,7 @@ class AerrAgent:
         if path is None:
             return None
         # The follower sweeps the agent's radius itself: give it the raw obstacles (not the inflated ones).
-        decision = self.follower.step(layers.obstacle & ~layers.stairs, layers.frame, ctx.xy, ctx.yaw, path)
+        decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, path)
         if decision.status == "reached":
             return None
         if decision.action is None:  # blocked: turn toward open space
@@ -308,6 +325,18 @@ class AerrAgent:
         recent = [r.action for r in s.records[-c.n_rec:]]
         trying = sum(a == Action.MOVE_FORWARD.name for a in recent) >= c.n_rec // 2
         return len(s.positions_xy) >= c.n_rec and trying and is_stuck(np.array(s.positions_xy), c.n_rec, c.d_rec_m)
+
+    def _give_up_goal(self) -> None:
+        """Abandon the current movement goal after repeated bumps: drop the frontier, skip the
+        reminisce place, reject the target being approached."""
+        s = self.state
+        if s.mode is Mode.EXPLORE and s.goal is not None:
+            self._drop(s.goal.xy_m)
+            s.goal = None
+        elif s.mode is Mode.REMINISCE:
+            s.reminisce_visit_steps = 10_000
+        elif s.mode is Mode.NAVIGATE and s.navigate is not None:
+            s.navigate_steps = 10_000
 
     def _is_dropped(self, xy: NDArray[np.float64]) -> bool:
         dropped = self.state.dropped_xy.get(self.state.floor_id or 0, [])
@@ -337,6 +366,9 @@ class AerrAgent:
         s, c = self.state, self.config
         if (event := self._target_event()) is not None:
             return None, event
+        if (drop := self._drop_to_inspect(ctx)) is not None:
+            s.inspect_xy = drop
+            return None, "drop_seen"
         frontiers = self._frontiers(ctx)
         if not frontiers:
             return None, "no_frontiers"
@@ -444,6 +476,94 @@ class AerrAgent:
         s.slow_hold = self.config.slow_thinking_hold_steps
         return frontier_of[index] if 0 <= index < len(frontier_of) else None
 
+    def _drop_to_inspect(self, ctx: _Step) -> tuple[float, float] | None:
+        """The nearest hole in this floor (a stairwell seen from above) not looked into yet, if any."""
+        s, layers = self.state, ctx.layers
+        if layers is None or s.floor_id is None:
+            return None
+        drops = layers.drops
+        if s.floor_id in s.inspected_cells:
+            drops = drops & ~s.inspected_cells[s.floor_id]
+        if not drops.any():
+            return None
+        n, _, stats, centroids = cv2.connectedComponentsWithStats(drops.astype(np.uint8), connectivity=8)
+        big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] * layers.frame.cell_m**2 >= self.config.min_drop_area_m2]
+        if not big:
+            return None
+        xy = [layers.frame.xy_from_ij(float(centroids[k, 1]), float(centroids[k, 0])) for k in big]  # cv2: (col, row)
+        best = min(xy, key=lambda p: math.dist(p, ctx.xy))
+        return float(best[0]), float(best[1])
+
+    def _inspect(self, ctx: _Step) -> tuple[Action | None, str | None]:
+        """Walk to the edge of a hole, face it, look down 30° and sweep ±30°, look up: the
+        stair detector sees the treads of a staircase going down (hidden to a level camera)."""
+        s, c, layers = self.state, self.config, ctx.layers
+        if (event := self._target_event()) is not None:
+            return None, event
+        assert s.inspect_xy is not None
+        s.inspect_steps += 1
+        if s.inspect_queue:
+            return s.inspect_queue.pop(0), None
+        if ctx.observation.pose.pitch_rad < -1e-3:  # the sweep is over
+            return Action.LOOK_UP, None
+        if s.inspect_looked:
+            s.inspect_looked = False
+            if self._down_stairs_near(s.inspect_xy) or len(s.inspect_spots) >= c.inspect_looks:
+                return self._inspected(layers)
+        if s.inspect_steps >= c.inspect_max_steps or layers is None:
+            return self._inspected(layers)
+        # Aim at the hole's cell nearest the agent (away from the spots already looked from);
+        # look from within `inspect_distance_m` of it (closer ground may be a stair's top
+        # treads, which the map cannot tell from the floor).
+        drop_ij = np.argwhere(layers.drops)
+        drop_xy = layers.frame.xy_from_ij(drop_ij[:, 0], drop_ij[:, 1]).reshape(-1, 2)
+        keep = np.linalg.norm(drop_xy - np.array(s.inspect_xy), axis=1) <= 2 * c.inspected_radius_m
+        for spot in s.inspect_spots:
+            keep &= np.linalg.norm(drop_xy - np.array(spot), axis=1) > c.inspected_radius_m
+        if not keep.any():
+            return self._inspected(layers)
+        near_hole = drop_xy[keep]
+        goal = near_hole[int(np.argmin(np.linalg.norm(near_hole - ctx.xy, axis=1)))]
+        if math.dist(ctx.xy, goal) > c.inspect_distance_m:
+            action = self._move_to(ctx, goal, allow_unknown=False)
+            if action is not None:
+                return action, None
+            if math.dist(ctx.xy, goal) > c.inspect_distance_m + 0.5:  # no way there: try another part
+                s.inspect_spots.append((float(goal[0]), float(goal[1])))
+                return Action.TURN_LEFT, None
+        bearing = math.atan2(goal[1] - ctx.xy[1], goal[0] - ctx.xy[0]) - ctx.yaw
+        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        if abs(bearing) > 0.5 * math.radians(self.body.turn_angle_deg):
+            return (Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT), None
+        s.inspect_queue = [Action.TURN_LEFT, Action.TURN_RIGHT, Action.TURN_RIGHT, Action.TURN_LEFT]
+        s.inspect_spots.append((float(ctx.xy[0]), float(ctx.xy[1])))
+        s.inspect_looked = True
+        return Action.LOOK_DOWN, None
+
+    def _down_stairs_near(self, xy: tuple[float, float]) -> bool:
+        s = self.state
+        if s.floor_id is None:
+            return False
+        return any(st.direction_from(s.floor_id) == "down" and math.dist(st.center_xy_m, xy) <= 3.0
+                   for st in self.mapper.stairs_from(s.floor_id))
+
+    def _inspected(self, layers: FloorLayers | None) -> tuple[Action | None, str | None]:
+        """Done with this hole: its drop cells (those within 2 × `inspected_radius_m` of it), grown
+        by `inspected_radius_m`, are not inspected again."""
+        s = self.state
+        if layers is not None and s.floor_id is not None and s.inspect_xy is not None:
+            r = max(1, round(self.config.inspected_radius_m / layers.frame.cell_m))
+            ci, cj, _ = layers.frame.ij_from_xy(np.array([s.inspect_xy]))
+            hole = np.zeros(layers.frame.shape, np.uint8)
+            cv2.circle(hole, (int(cj[0]), int(ci[0])), 2 * r, 1, -1)  # cv2 points are (col, row)
+            hole &= layers.drops.astype(np.uint8)
+            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+            grown = cv2.dilate(hole, kernel).astype(bool)
+            previous = s.inspected_cells.get(s.floor_id)
+            s.inspected_cells[s.floor_id] = grown if previous is None else previous | grown
+        s.inspect_xy = None
+        return None, "inspected"
+
     def _recover(self, ctx: _Step) -> tuple[Action | None, str | None]:
         s, c, layers = self.state, self.config, ctx.layers
         if (event := self._target_event()) is not None:
@@ -495,8 +615,8 @@ class AerrAgent:
         assert layers is not None
         turn = math.radians(self.body.turn_angle_deg)
         n_turns = 6 if bumps >= 4 else bumps
-        left = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw + n_turns * turn, self.body.radius_m, 1.0)
-        right = free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw - n_turns * turn, self.body.radius_m, 1.0)
+        left = free_run_m(layers.blocked, layers.frame, ctx.xy, ctx.yaw + n_turns * turn, self.body.radius_m, 1.0)
+        right = free_run_m(layers.blocked, layers.frame, ctx.xy, ctx.yaw - n_turns * turn, self.body.radius_m, 1.0)
         if bumps % 2 == 0:  # alternate sides when the first choice bumped too
             left, right = right, left
         side = Action.TURN_LEFT if left >= right else Action.TURN_RIGHT
@@ -509,7 +629,7 @@ class AerrAgent:
         assert layers is not None
         out = []
         for name, offset in (("forward", 0.0), ("left", math.pi / 2), ("right", -math.pi / 2), ("back", math.pi)):
-            if free_run_m(layers.obstacle, layers.frame, ctx.xy, ctx.yaw + offset, self.body.radius_m, 1.0) >= 0.5:
+            if free_run_m(layers.blocked, layers.frame, ctx.xy, ctx.yaw + offset, self.body.radius_m, 1.0) >= 0.5:
                 out.append(name)
         return tuple(out)
 

@@ -58,6 +58,9 @@ class AerrConfig(BaseModel):
     frontier_reached_m: float = Field(default=0.5, gt=0, description="A frontier goal this close is reached (m).")
     max_steps_per_goal: int = Field(default=80, ge=1, description="Steps toward one frontier before it is dropped.")
     max_frontier_failures: int = Field(default=2, ge=1, description="Recoveries on one frontier before it is dropped.")
+    max_bumps_per_goal: int = Field(
+        default=6, ge=1, description="Bumps in a row (side-steps between) before the current goal is given up."
+    )
     dropped_radius_m: float = Field(default=0.4, gt=0, description="Frontiers this close to a dropped one stay dropped (m).")
     slow_thinking_cooldown_steps: int = Field(
         default=15, ge=1, description="Steps between two slow-thinking calls (a doorframe stays in view a while)."
@@ -66,6 +69,18 @@ class AerrConfig(BaseModel):
     navigate_max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
     climb_max_steps: int = Field(default=70, ge=1, description="Steps on a staircase before the climb counts as failed.")
     climb_overshoot_m: float = Field(default=1.0, ge=0, description="Walk this far past the last tread onto the new floor (m).")
+    min_drop_area_m2: float = Field(
+        default=0.1, ge=0, description="Holes in the floor (drop cells) smaller than this (m²) are not inspected."
+    )
+    inspected_radius_m: float = Field(default=1.5, gt=0, description="A hole this close to an inspected one counts as inspected (m).")
+    inspect_distance_m: float = Field(
+        default=1.0, gt=0, description="Look down into a hole from this close to its nearest cell (m); a 30° tilt "
+        "sees the treads from 0.4 m out to past a storey's flight.",
+    )
+    inspect_max_steps: int = Field(default=90, ge=2, description="Steps to reach, face and look into a hole before giving up.")
+    inspect_looks: int = Field(
+        default=2, ge=1, description="Looks into one hole, from spots apart, until a staircase down is found there."
+    )
     reminisce_keypoints: int = Field(default=2, ge=0, description="Keypoints revisited in stage 1 (target verification).")
     K_max: int = Field(default=500, ge=1, description="Step budget; STOP is issued at the last step.")
     search_radius_m: float = Field(default=25.0, gt=0, description="Geodesic search radius for frontier distances (m).")

@@ -36,6 +36,12 @@ class LayerConfig(BaseModel):
     )
     min_obstacle_points: int = Field(default=2, ge=1, description="Points a cell needs to be an obstacle.")
     inflation_radius_m: float = Field(default=0.18, ge=0, description="Obstacle inflation (m), the agent radius.")
+    drop_depth_m: float = Field(
+        default=0.12, gt=0,
+        description="A point this far below the walking surface (m; floor noise is a few cm, a stair's first "
+                    "tread 0.15–0.2 m down) was seen through a hole in the floor: a stairwell going down.",
+    )
+    min_drop_points: int = Field(default=3, ge=1, description="Rays through a cell that make it a drop (hole) cell.")
     sweep_rays: int = Field(default=120, ge=8, description="Rays of the explored-area view-cone sweep.")
     sweep_range_m: float = Field(default=5.0, gt=0, description="Reach of the sweep (m), the depth sensor's range.")
 
@@ -54,6 +60,7 @@ class FloorLayers:
     lintel_counts: NDArray[np.int32] = field(init=False)
     explored: NDArray[np.bool_] = field(init=False)
     stairs: NDArray[np.bool_] = field(init=False)
+    drop_counts: NDArray[np.int32] = field(init=False)  # rays that passed down through the walking surface
     value: NDArray[np.float32] = field(init=False)  # M_val: semantic value (planning/)
     confidence: NDArray[np.float32] = field(init=False)  # M_val: its fusion confidence
     keypoints: list[Any] = field(default_factory=list)  # M_key (agent/)
@@ -67,6 +74,7 @@ class FloorLayers:
         self.lintel_counts = np.zeros(shape, np.int32)
         self.explored = np.zeros(shape, bool)
         self.stairs = np.zeros(shape, bool)
+        self.drop_counts = np.zeros(shape, np.int32)
         self.value = np.zeros(shape, np.float32)
         self.confidence = np.zeros(shape, np.float32)
 
@@ -81,12 +89,22 @@ class FloorLayers:
         return self.obstacle_counts >= self.config.min_obstacle_points
 
     @property
+    def drops(self) -> NDArray[np.bool_]:
+        """Cells of a hole in the walking surface (seen-through rays), outside known stairs and obstacles."""
+        return (self.drop_counts >= self.config.min_drop_points) & ~self.stairs & ~self.obstacle
+
+    @property
+    def blocked(self) -> NDArray[np.bool_]:
+        """Cells the agent's body may not overlap: obstacles and holes (stairs excepted)."""
+        return (self.obstacle | self.drops) & ~self.stairs
+
+    @property
     def inflated(self) -> NDArray[np.bool_]:
-        """Obstacles dilated by the agent radius (cached until the next update)."""
+        """Obstacles and holes dilated by the agent radius (cached until the next update)."""
         if self._inflated is None:
             r = max(1, round(self.config.inflation_radius_m / self.frame.cell_m))
             kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-            self._inflated = cv2.dilate(self.obstacle.astype(np.uint8), kernel).astype(bool)
+            self._inflated = cv2.dilate((self.obstacle | self.drops).astype(np.uint8), kernel).astype(bool)
         return self._inflated
 
     @property
@@ -119,6 +137,31 @@ class FloorLayers:
             accumulate_cells(layer, i[sel], j[sel])
         self._inflated = None
 
+    def add_drop_crossings(self, camera_xy_m: NDArray[np.float64], crossings_xy_m: NDArray[np.float64],
+                           no_return: NDArray[np.bool_]) -> None:
+        """Count rays that went down through this floor's walking surface at these world xy
+        (`points.floor_crossings_xy`): the cells of a hole, such as a stairwell seen from above.
+
+        A ray with no return counts only when no obstacle cell lies between the camera and
+        its crossing (else it may have hit something nearer than the sensor's minimum range).
+        """
+        xy = np.asarray(crossings_xy_m, float).reshape(-1, 2)
+        if xy.shape[0] == 0:
+            return
+        keep = ~np.asarray(no_return, bool)
+        if (~keep).any():
+            c = np.asarray(camera_xy_m, float).reshape(1, 2)
+            t = np.linspace(0.0, 1.0, 24)[None, :, None]
+            samples = c[:, None, :] + t * (xy[~keep][:, None, :] - c[:, None, :])
+            i, j, inside = self.frame.ij_from_xy(samples.reshape(-1, 2))
+            hit = ~inside
+            hit[inside] = self.obstacle[i[inside], j[inside]]
+            keep[~keep] = ~hit.reshape(-1, t.shape[1]).any(axis=1)
+        i, j, inside = self.frame.ij_from_xy(xy[keep])
+        if inside.any():
+            accumulate_cells(self.drop_counts, i[inside], j[inside])
+            self._inflated = None
+
     def sweep_view(self, camera_xy_m: NDArray[np.float64], yaw_rad: float, hfov_rad: float) -> None:
         """Mark the view cone as explored: rays from the camera stop at the first obstacle cell."""
         c = self.config
@@ -143,7 +186,7 @@ class FloorLayers:
     def to_arrays(self) -> dict[str, NDArray]:
         """The layers as named arrays (for npz export and pictures)."""
         return {"obstacle": self.obstacle, "inflated": self.inflated, "explored": self.explored,
-                "stairs": self.stairs, "visibility": self.visibility, "value": self.value,
+                "stairs": self.stairs, "drops": self.drops, "visibility": self.visibility, "value": self.value,
                 "confidence": self.confidence, "obstacle_counts": self.obstacle_counts}
 
 

@@ -20,7 +20,7 @@ from aerrnav.mapping3d.floors import FloorConfig, FloorLevel, FloorRegistry, lev
 from aerrnav.mapping3d.frame_check import check_frame
 from aerrnav.mapping3d.grid import GridFrame
 from aerrnav.mapping3d.layers import FloorMap, LayerConfig, hfov_rad_from_K
-from aerrnav.mapping3d.points import backproject_depth, up_facing_mask
+from aerrnav.mapping3d.points import backproject_depth, floor_crossings_xy, up_facing_mask
 from aerrnav.mapping3d.stairs import StairConfig, StairDetection, detect_stairs, stair_mask
 from aerrnav.mapping3d.surfaces import SurfaceGrid
 from aerrnav.mapping3d.tsdf import TsdfConfig, TsdfFusion
@@ -125,6 +125,12 @@ class Mapper:
         if self.floor_id is not None:
             forward = T[:3, 2]
             yaw = math.atan2(forward[1], forward[0])
+            layers = self.map[self.floor_id]
+            unknown_depth = frame.depth_m.copy()  # 0 = no return; NaN/inf input stays unknown
+            unknown_depth[~np.isfinite(np.asarray(depth_m, np.float32))] = np.nan
+            crossings, no_return = floor_crossings_xy(unknown_depth, np.asarray(K, float), T, c.stride_px, layers.z_m,
+                                                      c.max_depth_m, c.layers.drop_depth_m)
+            layers.add_drop_crossings(T[:2, 3], crossings, no_return)
             self.map[self.floor_id].sweep_view(T[:2, 3], yaw, hfov_rad_from_K(np.asarray(K, float), frame.depth_m.shape[1]))
         clock.lap("layers")
         new_stairs: list[StairDetection] = []

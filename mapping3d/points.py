@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -27,6 +28,41 @@ def backproject_depth(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_wo
     points_world = points_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
     valid = (depth > 0) & (depth <= max_depth_m)
     return points_world, valid
+
+
+def floor_crossings_xy(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_world_cam: NDArray[np.float64],
+                       stride_px: int, floor_z_m: float, max_depth_m: float,
+                       below_m: float, near_return_m: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """World xy (N, 2) where camera rays went down through the plane z = floor_z_m, and whether
+    each ray had no return (N,).
+
+    A strided pixel's ray counts when it crosses the plane within `max_depth_m` (planar
+    depth) and its return lies more than `below_m` under the plane, or there is no return
+    (depth 0: nothing within the sensor's range, where the floor would have been): the ray
+    passed through a hole in the floor. NaN depth is unknown and never counts. Depth 0 also
+    means "nearer than the sensor's minimum" (0.5 m in Habitat): callers check that nothing
+    stood between the camera and a no-return crossing. No-return pixels within two strided
+    pixels of a return nearer than `near_return_m` are left out for the same reason.
+    """
+    depth = depth_m[::stride_px, ::stride_px].astype(np.float64)
+    rows = np.arange(0, depth_m.shape[0], stride_px, dtype=np.float64)
+    cols = np.arange(0, depth_m.shape[1], stride_px, dtype=np.float64)
+    rays_cam = np.empty((rows.size, cols.size, 3))
+    rays_cam[..., 0] = ((cols - K[0, 2]) / K[0, 0])[None, :]
+    rays_cam[..., 1] = ((rows - K[1, 2]) / K[1, 1])[:, None]
+    rays_cam[..., 2] = 1.0  # scaled so that the planar depth is the ray parameter
+    rays = rays_cam @ T_world_cam[:3, :3].T
+    c = T_world_cam[:3, 3]
+    down = rays[..., 2] < -1e-6
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d_cross = np.where(down, (floor_z_m - c[2]) / rays[..., 2], np.inf)
+    return_z = c[2] + depth * rays[..., 2]
+    # No return next to a near one is the near side of the sensor's range, not a hole.
+    near = ((depth > 0) & (depth < near_return_m)).astype(np.uint8)
+    beside_near = cv2.dilate(near, np.ones((5, 5), np.uint8)).astype(bool)
+    through = np.isfinite(depth) & (d_cross > 0) & (d_cross <= max_depth_m) & (
+        ((depth == 0) & ~beside_near) | (return_z < floor_z_m - below_m))
+    return c[None, :2] + d_cross[through][:, None] * rays[..., :2][through], depth[through] == 0
 
 
 def up_facing_mask(points_world: NDArray[np.float64], valid: NDArray[np.bool_], camera_z_m: float,

@@ -186,8 +186,12 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
         return None
     rise = float(rises.mean())
     tol = 0.5 * (r_hi - r_lo)
-    bottom_seen = lower is not None and abs((z[0] - lower.z_m) - rise) <= tol
-    top_seen = upper is not None and abs((upper.z_m - z[-1]) - rise) <= tol
+    # Seen from above, the top tread lies under the camera: it may be missing (one extra riser
+    # to the upper floor). The bottom must be anchored by its own tread (stacked furniture
+    # two risers high would pass otherwise).
+    bottom_steps = _rises_to(z[0] - lower.z_m, rise, tol, 0) if lower is not None else 0
+    top_steps = _rises_to(upper.z_m - z[-1], rise, tol, min(config.max_missing_treads, 1)) if upper is not None else 0
+    bottom_seen, top_seen = bottom_steps > 0, top_steps > 0
     if not (bottom_seen or top_seen):
         return None
     xy = surfaces.frame.xy_from_ij(cells_ij[:, 0], cells_ij[:, 1])
@@ -211,13 +215,12 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     first, d_bottom = _end_anchor(centroids, long_moves, run)
     last, d_top = _end_anchor(centroids[::-1], long_moves[::-1], run)
     d_top = -d_top
-    reach = 0.5 * run + config.entry_offset_m
     bottom = top = None
     if bottom_seen and lower is not None:
-        p = first - reach * d_bottom
+        p = first - ((bottom_steps - 0.5) * run + config.entry_offset_m) * d_bottom
         bottom = (float(p[0]), float(p[1]), float(lower.z_m))
     if top_seen and upper is not None:
-        p = last + reach * d_top
+        p = last + ((top_steps - 0.5) * run + config.entry_offset_m) * d_top
         top = (float(p[0]), float(p[1]), float(upper.z_m))
     expected = (upper.z_m - lower.z_m) / rise - 1.0 if lower is not None and upper is not None else len(treads)
     regularity = max(0.0, 1.0 - rises.std() / max(config.max_rise_std_m, 1e-9) * 0.5)
@@ -231,6 +234,15 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
         rise_m=rise, run_m=run, n_treads=n_treads, z_range_m=(float(z[0]), float(z[-1])), confidence=confidence,
         treads_xyz_m=np.column_stack([centroids, [heights_m[t].mean() for t in treads]]),
     )
+
+
+def _rises_to(dz_m: float, rise_m: float, tol_m: float, missing: int) -> int:
+    """Risers (1, or up to 1 + `missing` unseen end treads) between an end tread and a floor
+    `dz_m` away; 0 when the gap is not such a number of risers."""
+    for n in range(1, 2 + missing):
+        if abs(dz_m - n * rise_m) <= tol_m:
+            return n
+    return 0
 
 
 def _trim_end_treads(treads: list[NDArray[np.int64]], xy: NDArray[np.float64],

@@ -57,6 +57,13 @@ class FollowerConfig(BaseModel):
         description="Reached when the agent is this close to the path's end (m); with the 0.25 m step every "
         "aligned forward step shortens a longer distance, so this never circles.",
     )
+    clearance_margin_m: float = Field(
+        default=0.04, ge=0,
+        description="Extra clearance (m) over the body radius a forward step keeps from obstacle cells. Distances "
+        "run to a cell's nearest edge, up to a cell short of the surface inside it; the embedded simulator "
+        "(like Habitat's navmesh) also keeps the radius plus a few cm from the mesh, so steps the map "
+        "allowed at the bare radius bumped at door jambs.",
+    )
     max_detour_deg: float = Field(
         default=45.0, ge=0, le=180,
         description="Headings more than this off the look-ahead bearing are never taken (deg). A sideways "
@@ -228,7 +235,7 @@ class WaypointFollower:
             if abs(_wrap(yaw + k * turn - bearing)) > math.radians(self.config.max_detour_deg) + 1e-9 and k != offsets[0]:
                 break
             heading = yaw + k * turn
-            if free_run_m(obstacle, frame, pose, heading, b.radius_m, step) >= step - 1e-9:
+            if free_run_m(obstacle, frame, pose, heading, b.radius_m + self.config.clearance_margin_m, step) >= step - 1e-9:
                 if k == 0:
                     return Action.MOVE_FORWARD
                 return Action.TURN_LEFT if k > 0 else Action.TURN_RIGHT

@@ -70,7 +70,7 @@ def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float =
     layer's inflation by "centre distance to the nearest obstacle cell > inflation + margin".
     """
     if margin_m > 0:
-        obstacle = layers.obstacle
+        obstacle = layers.obstacle | layers.drops
         if obstacle.any():
             free = (~obstacle).astype(np.uint8)
             clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * layers.frame.cell_m

@@ -176,7 +176,7 @@ def clearance_map_m(obstacle: NDArray[np.bool_], cell_m: float) -> NDArray[np.fl
 def valid_cells(layers: FloorLayers, radius_m: float, allow_unknown: bool, margin_m: float = 0.0) -> NDArray[np.bool_]:
     """Cells an R² state may lie in: clearance > radius + half a cell (+ margin_m), and
     explored unless `allow_unknown`."""
-    ok = clearance_map_m(layers.obstacle, layers.frame.cell_m) > radius_m + 0.5 * layers.frame.cell_m + margin_m
+    ok = clearance_map_m(layers.obstacle | layers.drops, layers.frame.cell_m) > radius_m + 0.5 * layers.frame.cell_m + margin_m
     return ok if allow_unknown else ok & layers.explored
 
 
@@ -478,7 +478,7 @@ def near_recovery_actions(
     """
     pose = np.asarray(pose_xy, float).reshape(2)
     goal = np.asarray(goal_xy, float).reshape(2)
-    obstacle = layers.obstacle
+    obstacle = layers.blocked
     frame = layers.frame
     n = max(1, round(360.0 / body.turn_angle_deg))
     turn = 2 * math.pi / n

@@ -78,7 +78,7 @@ def test_spin_then_explore(world) -> None:
     _covers(Mode.SPIN, "spin_done")
 
 
-@pytest.mark.parametrize("mode", [Mode.SPIN, Mode.EXPLORE, Mode.RECOVER, Mode.REMINISCE])
+@pytest.mark.parametrize("mode", [Mode.SPIN, Mode.EXPLORE, Mode.RECOVER, Mode.REMINISCE, Mode.INSPECT])
 def test_confirmed_target_switches_to_navigate(world, mode: Mode) -> None:
     agent, obs = _agent(world)
     ctx = _ctx(agent, obs)
@@ -182,6 +182,43 @@ def test_climb_arrives_or_fails(world) -> None:
     agent.mapper.stairs = [s.climb]
     assert agent._climb(ctx) == (None, "climb_failed")
     _covers(Mode.CLIMB, "climb_failed")
+
+
+def test_a_hole_in_the_floor_is_inspected_and_the_stairs_down_found() -> None:
+    """On the upper floor 1.5 m behind the head of the stairs: a level camera sees no tread, only
+    rays with no return where the floor should be; the agent walks to the hole's edge, looks
+    down, and the mapper finds the staircase going down."""
+    from tests.synthetic import staircase_scene
+
+    scene = staircase_scene("straight", riser_m=0.175)
+    truth = scene.stairs[0]
+    sim = EmbeddedSim(scene, SimConfig(width_px=320, height_px=240))
+    top, bottom = np.array(truth.top_entry_xyz), np.array(truth.bottom_entry_xyz)
+    down = (bottom[:2] - top[:2]) / np.linalg.norm(bottom[:2] - top[:2])  # the flight is straight
+    start = top[:2] - 1.5 * down
+    episode = Episode("hole", scene.name, (float(start[0]), float(start[1]), float(top[2])),
+                      math.atan2(down[1], down[0]), "piano", (), 10.0, 10.0)
+    agent = make_aerr_agent(scene, "aerr")
+    agent.reset(episode)
+    observation = sim.reset(episode)
+    events: list[str] = []
+    floor_down: list[StairDetection] = []
+    while not ("inspected" in events and floor_down) and agent.state.step < 200:
+        observation = sim.step(agent.act(observation))
+        events += agent.state.records[-1].events
+        floor = agent.mapper.floor_id
+        floor_down = [st for st in agent.mapper.stairs_from(floor) if st.direction_from(floor) == "down"]
+    assert "drop_seen" in events and "inspected" in events
+    assert Action.LOOK_DOWN.name in [r.action for r in agent.state.records if r.mode == "inspect"]
+    inspect_steps = [r for r in agent.state.records if r.mode == "inspect"]
+    downs = sum(r.action == Action.LOOK_DOWN.name for r in inspect_steps)
+    assert downs == sum(r.action == Action.LOOK_UP.name for r in inspect_steps), "each look down is undone"
+    assert TRANSITIONS[(Mode.EXPLORE, "drop_seen")] is Mode.INSPECT
+    assert TRANSITIONS[(Mode.INSPECT, "inspected")] is Mode.EXPLORE
+    assert floor_down, "the staircase going down is found from above"
+    assert np.linalg.norm(np.subtract(floor_down[0].top_entry_xyz_m[:2], truth.top_entry_xyz[:2])) < 0.5
+    _covers(Mode.EXPLORE, "drop_seen")
+    _covers(Mode.INSPECT, "inspected")
 
 
 def test_navigate_reached_or_rejected(world) -> None:
