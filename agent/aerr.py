@@ -156,9 +156,21 @@ class AgentState:
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)
     explored_floors: set[int] = field(default_factory=set)
     bump_queue: list[Action] = field(default_factory=list)
+    path_cache: _PathCache | None = None
+    goal_chosen_step: int = -10_000
     bumps: int = 0
     errors: int = 0
     records: list[StepRecord] = field(default_factory=list)
+
+
+@dataclass
+class _PathCache:
+    """A planned path (world xy, m), its goal, its mask kind and the step it was planned at."""
+
+    path_xy: NDArray[np.float64]
+    goal_xy: tuple[float, float]
+    allow_unknown: bool
+    step: int
 
 
 @dataclass
@@ -244,6 +256,7 @@ class AerrAgent:
             # Marking the map instead would seal narrow doorways.
             s.bumps += 1
             s.bump_queue = self._side_step(ctx, s.bumps)
+            s.path_cache = None
             if s.bumps > self.config.max_bumps_per_goal:  # the map cannot see what blocks: give the goal up
                 self._give_up_goal()
                 s.bumps = 0
@@ -307,7 +320,11 @@ class AerrAgent:
         if layers is None:
             return None
         traversable = traversable_mask(layers, allow_unknown=allow_unknown)
-        path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
+        path = self._cached_path(ctx, traversable, goal_xy, allow_unknown)
+        if path is None:
+            path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
+            self.state.path_cache = None if path is None else _PathCache(path, (float(goal_xy[0]), float(goal_xy[1])),
+                                                                         allow_unknown, self.state.step)
         if path is None:
             return None
         # The follower sweeps the agent's radius itself: give it the raw obstacles (not the inflated ones).
@@ -317,6 +334,24 @@ class AerrAgent:
         if decision.action is None:  # blocked: turn toward open space
             return Action.TURN_LEFT
         return decision.action
+
+    def _cached_path(self, ctx: _Step, traversable: NDArray[np.bool_], goal_xy: NDArray[np.float64],
+                     allow_unknown: bool) -> NDArray[np.float64] | None:
+        """The last path to the same goal while it is fresh (`replan_every_steps`), the agent is
+        still on it and its cells ahead are still traversable; else None (plan again)."""
+        cache, c = self.state.path_cache, self.config
+        if (cache is None or cache.allow_unknown != allow_unknown or self.state.step - cache.step >= c.replan_every_steps
+                or math.dist(cache.goal_xy, goal_xy) > 0.1):
+            return None
+        d = np.linalg.norm(cache.path_xy - ctx.xy, axis=1)
+        k = int(np.argmin(d))
+        if d[k] > 0.3:
+            return None
+        ahead = cache.path_xy[k:]
+        i, j, inside = ctx.layers.frame.ij_from_xy(ahead)  # type: ignore[union-attr]
+        if not inside.all() or not traversable[i, j][1:].all():  # the cell under the agent may be inflated
+            return None
+        return ahead
 
     def _stuck(self) -> bool:
         """The paper's test (mean of the last N_rec positions vs the latest closer than D_rec), counted
@@ -362,6 +397,19 @@ class AerrAgent:
             return []
         return [f for f in floor_frontiers(layers, self.config.frontiers) if not self._is_dropped(np.array(f.xy_m))]
 
+    def _still_frontier(self, ctx: _Step, xy: tuple[float, float]) -> bool:
+        """Whether a goal is still on the edge of the unknown: explored, with an unknown cell
+        (not explored, not an obstacle) within 0.3 m."""
+        layers = ctx.layers
+        if layers is None:
+            return False
+        i, j, inside = layers.frame.ij_from_xy(np.array([xy]))
+        if not inside[0] or not layers.explored[i[0], j[0]]:
+            return False
+        r = max(1, round(0.3 / layers.frame.cell_m))
+        sl = (slice(max(0, i[0] - r), i[0] + r + 1), slice(max(0, j[0] - r), j[0] + r + 1))
+        return bool((~layers.explored[sl] & (layers.obstacle_counts[sl] < layers.config.min_obstacle_points)).any())
+
     def _explore(self, ctx: _Step) -> tuple[Action | None, str | None]:
         s, c = self.state, self.config
         if (event := self._target_event()) is not None:
@@ -369,14 +417,18 @@ class AerrAgent:
         if (drop := self._drop_to_inspect(ctx)) is not None:
             s.inspect_xy = drop
             return None, "drop_seen"
-        frontiers = self._frontiers(ctx)
-        if not frontiers:
-            return None, "no_frontiers"
         if c.use_recovery and s.goal is not None and self._stuck():
             return None, "stuck"
-        choice = self._choose(ctx, frontiers)
-        if choice is None:
-            return None, "no_frontiers"
+        if s.goal is not None and s.step - s.goal_chosen_step < c.replan_every_steps and self._still_frontier(ctx, s.goal.xy_m):
+            choice = s.goal  # the choice is kept a few steps: J(f) is re-evaluated every replan_every_steps
+        else:
+            frontiers = self._frontiers(ctx)
+            if not frontiers:
+                return None, "no_frontiers"
+            choice = self._choose(ctx, frontiers)
+            if choice is None:
+                return None, "no_frontiers"
+            s.goal_chosen_step = s.step
         if s.goal is None or math.dist(choice.xy_m, s.goal.xy_m) > c.frontier_reached_m:
             s.goal_steps = 0
             s.positions_xy = s.positions_xy[-1:]

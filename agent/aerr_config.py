@@ -82,6 +82,11 @@ class AerrConfig(BaseModel):
         default=2, ge=1, description="Looks into one hole, from spots apart, until a staircase down is found there."
     )
     reminisce_keypoints: int = Field(default=2, ge=0, description="Keypoints revisited in stage 1 (target verification).")
+    replan_every_steps: int = Field(
+        default=4, ge=1,
+        description="Steps a frontier choice and its path are kept before J(f) and the path are computed again "
+                    "(1 = every step, as VLFM; 4 steps move the agent at most 1 m, a fraction of the 5 m view).",
+    )
     K_max: int = Field(default=500, ge=1, description="Step budget; STOP is issued at the last step.")
     search_radius_m: float = Field(default=25.0, gt=0, description="Geodesic search radius for frontier distances (m).")
 

@@ -66,6 +66,7 @@ class FloorLayers:
     keypoints: list[Any] = field(default_factory=list)  # M_key (agent/)
     doors: list[DoorDetection] = field(default_factory=list)
     _inflated: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
+    _drops: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         shape = self.frame.shape
@@ -90,8 +91,16 @@ class FloorLayers:
 
     @property
     def drops(self) -> NDArray[np.bool_]:
-        """Cells of a hole in the walking surface (seen-through rays), outside known stairs and obstacles."""
-        return (self.drop_counts >= self.config.min_drop_points) & ~self.stairs & ~self.obstacle
+        """Cells of a hole in the walking surface (seen-through rays), outside known stairs and obstacles
+        (cached until the next update)."""
+        if self._drops is None:
+            self._drops = (self.drop_counts >= self.config.min_drop_points) & ~self.stairs & ~self.obstacle
+        return self._drops
+
+    def _changed(self) -> None:
+        """Forget the derived layers after an update."""
+        self._inflated = None
+        self._drops = None
 
     @property
     def blocked(self) -> NDArray[np.bool_]:
@@ -135,7 +144,7 @@ class FloorLayers:
                                 (self.lintel_counts, self.door_config.lintel_band_m)):
             sel = (height >= b0) & (height <= b1)
             accumulate_cells(layer, i[sel], j[sel])
-        self._inflated = None
+        self._changed()
 
     def add_drop_crossings(self, camera_xy_m: NDArray[np.float64], crossings_xy_m: NDArray[np.float64],
                            no_return: NDArray[np.bool_]) -> None:
@@ -150,17 +159,22 @@ class FloorLayers:
             return
         keep = ~np.asarray(no_return, bool)
         if (~keep).any():
+            # One segment test per crossed cell (many rays share a cell), sampled every half cell.
+            ci, cj, _ = self.frame.ij_from_xy(xy[~keep])
+            cells, back = np.unique(np.column_stack([ci, cj]), axis=0, return_inverse=True)
+            ends = self.frame.xy_from_ij(cells[:, 0], cells[:, 1]).reshape(-1, 2)
             c = np.asarray(camera_xy_m, float).reshape(1, 2)
-            t = np.linspace(0.0, 1.0, 24)[None, :, None]
-            samples = c[:, None, :] + t * (xy[~keep][:, None, :] - c[:, None, :])
+            longest = float(np.linalg.norm(ends - c, axis=1).max())
+            t = np.linspace(0.0, 1.0, max(2, math.ceil(longest / (0.5 * self.frame.cell_m)) + 1))[None, :, None]
+            samples = c[:, None, :] + t * (ends[:, None, :] - c[:, None, :])
             i, j, inside = self.frame.ij_from_xy(samples.reshape(-1, 2))
             hit = ~inside
             hit[inside] = self.obstacle[i[inside], j[inside]]
-            keep[~keep] = ~hit.reshape(-1, t.shape[1]).any(axis=1)
+            keep[~keep] = ~hit.reshape(len(cells), -1).any(axis=1)[back.reshape(-1)]
         i, j, inside = self.frame.ij_from_xy(xy[keep])
         if inside.any():
             accumulate_cells(self.drop_counts, i[inside], j[inside])
-            self._inflated = None
+            self._changed()
 
     def sweep_view(self, camera_xy_m: NDArray[np.float64], yaw_rad: float, hfov_rad: float) -> None:
         """Mark the view cone as explored: rays from the camera stop at the first obstacle cell."""
@@ -180,8 +194,13 @@ class FloorLayers:
         cv2.fillPoly(cone, [np.stack([pj, pi], axis=1).astype(np.int32)], 1)  # cv2 points are (col, row)
         self.explored |= cone.astype(bool)
 
+    def clear_stairs(self) -> None:
+        self.stairs[:] = False
+        self._changed()
+
     def paint_stairs(self, mask: NDArray[np.bool_]) -> None:
         self.stairs |= mask
+        self._changed()
 
     def to_arrays(self) -> dict[str, NDArray]:
         """The layers as named arrays (for npz export and pictures)."""

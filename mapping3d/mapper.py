@@ -199,7 +199,7 @@ class Mapper:
                       max(0, touched_ij[2] - m), min(shape[1], touched_ij[3] + m))
         found = detect_stairs(self.surfaces, self.floor_registry.floors, self.config.stairs, window)
         kept, new = _merge_stairs(self.stairs, found, window)
-        repaint = bool(new) or len(kept) != len(self.stairs)
+        repaint = bool(new) or _footprints(kept) != _footprints(self.stairs)  # refined ones too
         self.stairs = kept
         if repaint:
             self._paint_stairs()
@@ -208,7 +208,7 @@ class Mapper:
     def _paint_stairs(self) -> None:
         assert self.surfaces is not None and self.map is not None
         for layers in self.map:
-            layers.stairs[:] = False
+            layers.clear_stairs()
         for stair in self.stairs:
             mask = stair_mask(stair, self.map.frame.shape, self.surfaces.frame.cell_m, self.map.frame.cell_m)
             for floor_id in (stair.lower_floor_id, stair.upper_floor_id):
@@ -252,6 +252,10 @@ def _merge_stairs(existing: list[StairDetection], found: list[StairDetection],
     new = [f for f in found if not any(
         np.intersect1d(_cell_keys(f), _cell_keys(o), assume_unique=True).size for o in existing)]
     return kept + found, new
+
+
+def _footprints(stairs: list[StairDetection]) -> list[bytes]:
+    return sorted(_cell_keys(s).tobytes() for s in stairs)
 
 
 def _cell_keys(stair: StairDetection) -> NDArray[np.int64]:

@@ -107,6 +107,7 @@ def test_explore_stuck_and_no_frontiers(world) -> None:
     assert agent._explore(ctx) == (None, "stuck")
     _covers(Mode.EXPLORE, "stuck")
     agent._frontiers = lambda ctx: []  # type: ignore[method-assign]
+    agent.state.goal = None  # a fresh choice is due
     assert agent._explore(ctx) == (None, "no_frontiers")
     _covers(Mode.EXPLORE, "no_frontiers")
 
