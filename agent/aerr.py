@@ -86,6 +86,7 @@ TRANSITIONS: dict[tuple[Mode, str], Mode] = {
     (Mode.EXPLORE, "target_confirmed"): Mode.NAVIGATE,
     (Mode.EXPLORE, "stuck"): Mode.RECOVER,
     (Mode.EXPLORE, "no_frontiers"): Mode.REMINISCE,
+    (Mode.EXPLORE, "floor_budget_spent"): Mode.REMINISCE,
     (Mode.EXPLORE, "drop_seen"): Mode.INSPECT,
     (Mode.INSPECT, "inspected"): Mode.EXPLORE,
     (Mode.INSPECT, "target_confirmed"): Mode.NAVIGATE,
@@ -100,6 +101,12 @@ TRANSITIONS: dict[tuple[Mode, str], Mode] = {
     (Mode.NAVIGATE, "target_rejected"): Mode.EXPLORE,
     (Mode.NAVIGATE, "reached"): Mode.DONE,
 }
+
+
+_CLIMB_OFFSETS_M = (0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45)  # sideways aim shifts on a blocked climb
+
+# Modes that side-step after a blocked MOVE_FORWARD (CLIMB and RECOVER handle contact themselves).
+_BUMP_MODES = (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE, Mode.INSPECT)
 
 
 @dataclass
@@ -147,12 +154,16 @@ class AgentState:
     climb_from_floor: int | None = None
     climb_steps: int = 0
     climb_pitch: int = 0
+    climb_bumps: int = 0
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     inspect_xy: tuple[float, float] | None = None
     inspect_queue: list[Action] = field(default_factory=list)
     inspect_steps: int = 0
     inspect_spots: list[tuple[float, float]] = field(default_factory=list)
     inspect_looked: bool = False
+    inspect_unreachable: int = 0
+    floor_explore_steps: dict[int, int] = field(default_factory=dict)
+    budget_reminisce: bool = False
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)
     explored_floors: set[int] = field(default_factory=set)
     bump_queue: list[Action] = field(default_factory=list)
@@ -250,7 +261,7 @@ class AerrAgent:
         bumped = obs.collided and layers is not None and s.records and s.records[-1].action == Action.MOVE_FORWARD.name
         if not obs.collided and s.records and s.records[-1].action == Action.MOVE_FORWARD.name:
             s.bumps = 0
-        if bumped and s.mode in (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE):
+        if bumped and s.mode in _BUMP_MODES:
             # A blocked step (a door jamb the map placed a few cm off, a low or thin object): side-step
             # toward the more open side, then the follower re-aims; repeated bumps turn further away.
             # Marking the map instead would seal narrow doorways.
@@ -260,7 +271,13 @@ class AerrAgent:
             if s.bumps > self.config.max_bumps_per_goal:  # the map cannot see what blocks: give the goal up
                 self._give_up_goal()
                 s.bumps = 0
-        if s.bump_queue and s.mode in (Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE):
+        if s.mode in _BUMP_MODES and not s.bump_queue and self._turning_in_place():
+            # Turns that cancel out with no step forward: the goal cannot be approached from here.
+            s.bumps += 1
+            s.bump_queue = self._side_step(ctx, s.bumps)
+            s.path_cache = None
+            self._give_up_goal()
+        if s.bump_queue and s.mode in _BUMP_MODES:
             self._perceive(ctx, update.new_doors)
             ctx.events.append("bump")
             return s.bump_queue.pop(0), ctx
@@ -281,6 +298,7 @@ class AerrAgent:
         s.mode = mode
         if mode is Mode.SPIN:
             s.spin_left = self.config.initial_spin_turns
+            s.budget_reminisce = False
         elif mode is Mode.EXPLORE:
             s.goal, s.goal_steps = None, 0
             s.positions_xy = s.positions_xy[-1:]
@@ -290,6 +308,7 @@ class AerrAgent:
             s.recover_steps = 0
         elif mode is Mode.INSPECT:
             s.inspect_queue, s.inspect_steps, s.inspect_spots, s.inspect_looked = [], 0, [], False
+            s.inspect_unreachable = 0
 
     # -- perception -------------------------------------------------------------------------
     def _perceive(self, ctx: _Step, new_doors: list) -> None:
@@ -361,6 +380,14 @@ class AerrAgent:
         trying = sum(a == Action.MOVE_FORWARD.name for a in recent) >= c.n_rec // 2
         return len(s.positions_xy) >= c.n_rec and trying and is_stuck(np.array(s.positions_xy), c.n_rec, c.d_rec_m)
 
+    def _turning_in_place(self, window: int = 12) -> bool:
+        """The last `window` actions are turns that cancel out (left and right alternating), no move."""
+        recent = [r.action for r in self.state.records[-window:]]
+        if len(recent) < window or any(a not in (Action.TURN_LEFT.name, Action.TURN_RIGHT.name) for a in recent):
+            return False
+        net = sum(1 if a == Action.TURN_LEFT.name else -1 for a in recent)
+        return abs(net) <= 2
+
     def _give_up_goal(self) -> None:
         """Abandon the current movement goal after repeated bumps: drop the frontier, skip the
         reminisce place, reject the target being approached."""
@@ -372,6 +399,8 @@ class AerrAgent:
             s.reminisce_visit_steps = 10_000
         elif s.mode is Mode.NAVIGATE and s.navigate is not None:
             s.navigate_steps = 10_000
+        elif s.mode is Mode.INSPECT:
+            s.inspect_steps = 10_000
 
     def _is_dropped(self, xy: NDArray[np.float64]) -> bool:
         dropped = self.state.dropped_xy.get(self.state.floor_id or 0, [])
@@ -419,6 +448,11 @@ class AerrAgent:
             return None, "drop_seen"
         if c.use_recovery and s.goal is not None and self._stuck():
             return None, "stuck"
+        if s.floor_id is not None:
+            spent = s.floor_explore_steps[s.floor_id] = s.floor_explore_steps.get(s.floor_id, 0) + 1
+            if 0 < c.floor_budget_steps <= spent and self._stairs_to_try(ctx) and s.floor_id not in s.explored_floors:
+                s.budget_reminisce = True
+                return None, "floor_budget_spent"
         if s.goal is not None and s.step - s.goal_chosen_step < c.replan_every_steps and self._still_frontier(ctx, s.goal.xy_m):
             choice = s.goal  # the choice is kept a few steps: J(f) is re-evaluated every replan_every_steps
         else:
@@ -466,6 +500,12 @@ class AerrAgent:
         field_ = distance_field(traversable, layers.frame, start if start is not None else ctx.xy, c.search_radius_m)
         i, j, inside = layers.frame.ij_from_xy(xy)
         d = np.where(inside, field_.dist_m[np.clip(i, 0, layers.frame.shape[0] - 1), np.clip(j, 0, layers.frame.shape[1] - 1)], np.inf)
+        reachable = np.isfinite(d)
+        if reachable.any() and not reachable.all():
+            # Frontiers seen through a gap the agent cannot pass (a window, a railing) would each
+            # cost max_steps_per_goal steps: choose among those reachable on the known map.
+            frontiers = [f for f, ok in zip(frontiers, reachable, strict=True) if ok]
+            xy, d = xy[reachable], d[reachable]
         d = np.where(np.isfinite(d), d, 2 * c.search_radius_m)
         s.frontiers_seen = max(s.frontiers_seen, len(frontiers))
         if c.selection == "nearest_frontier":
@@ -580,8 +620,11 @@ class AerrAgent:
             action = self._move_to(ctx, goal, allow_unknown=False)
             if action is not None:
                 return action, None
-            if math.dist(ctx.xy, goal) > c.inspect_distance_m + 0.5:  # no way there: try another part
+            if math.dist(ctx.xy, goal) > c.inspect_distance_m + 0.5:  # no way there: try another part, once
                 s.inspect_spots.append((float(goal[0]), float(goal[1])))
+                s.inspect_unreachable += 1
+                if s.inspect_unreachable >= 2:
+                    return self._inspected(layers)
                 return Action.TURN_LEFT, None
         bearing = math.atan2(goal[1] - ctx.xy[1], goal[0] - ctx.xy[0]) - ctx.yaw
         bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
@@ -724,7 +767,7 @@ class AerrAgent:
         s = self.state
         if (event := self._target_event()) is not None:
             return None, event
-        if self._frontiers(ctx):
+        if not s.budget_reminisce and self._frontiers(ctx):
             return None, "new_frontiers"
         if not s.reminisce_started:
             s.reminisce_started = True
@@ -741,7 +784,7 @@ class AerrAgent:
                     s.reminisce_queue.pop(0)
                     continue
                 entry = np.array(stair.entry_from(s.floor_id)[:2])  # type: ignore[index]
-                if math.dist(ctx.xy, entry) <= 0.4:
+                if math.dist(ctx.xy, entry) <= 0.4 or (math.dist(ctx.xy, entry) <= 1.0 and self._on_stairs(ctx)):
                     s.reminisce_queue.pop(0)
                     s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
                     return None, "stairs_reached"
@@ -781,6 +824,10 @@ class AerrAgent:
         if stairs:
             s.reminisce_queue = [("stairs", tuple(stairs[0].center_xy_m))]
             return Action.TURN_LEFT, None
+        if s.budget_reminisce:  # the floor was left early and no staircase worked: explore it on
+            s.budget_reminisce = False
+            if self._frontiers(ctx):
+                return None, "new_frontiers"
         return None, "exhausted"
 
     def _reminisce_plan(self, ctx: _Step) -> list[tuple[str, tuple[float, float]]]:
@@ -789,7 +836,7 @@ class AerrAgent:
         if c.use_reminiscing:
             for candidate in self.targets.unconfirmed(s.floor_id):
                 plan.append(("sighting", tuple(float(v) for v in candidate.center_xyz[:2])))
-            if c.use_reasoner and s.floor_id is not None:
+            if c.use_reasoner and s.floor_id is not None and not s.budget_reminisce:  # a floor left early keeps its steps
                 from aerrnav.agent.perception import keypoint_summaries
 
                 summaries = keypoint_summaries(self.keypoints, s.floor_id)
@@ -827,6 +874,15 @@ class AerrAgent:
             out.append(stair)
         return sorted(out, key=lambda st: math.dist(ctx.xy, st.entry_from(s.floor_id)[:2]))  # type: ignore[index]
 
+    def _on_stairs(self, ctx: _Step) -> bool:
+        """Whether the agent stands on a painted stair cell, or its feet are off its floor's height."""
+        layers = ctx.layers
+        if layers is None:
+            return False
+        i, j, inside = layers.frame.ij_from_xy(ctx.xy[None])
+        off_floor = abs(float(ctx.observation.pose.xyz_world[2]) - layers.z_m) > 0.1
+        return bool(inside[0] and layers.stairs[i[0], j[0]]) or off_floor
+
     def _stair_at(self, xy: tuple[float, float]) -> StairDetection | None:
         s = self.state
         if s.floor_id is None:
@@ -862,19 +918,27 @@ class AerrAgent:
                 return Action.LOOK_UP, None
             s.failed_stairs.append(tuple(stair.center_xy_m))
             return None, "climb_failed"
-        # Follow the tread line: aim at the first point of the line ahead of the agent.
+        # Follow the tread line: aim at the first point of the line ahead of the agent. Seen
+        # from one side, treads give a line off the flight's centre: each blocked step shifts
+        # the aim sideways (0, +0.15, −0.15, +0.3, … m) until the walkable strip is found.
+        if s.climb_steps == 1:
+            s.climb_bumps = 0
+        elif ctx.observation.collided and s.records and s.records[-1].action == Action.MOVE_FORWARD.name:
+            s.climb_bumps += 1
         d = np.linalg.norm(line - ctx.xy, axis=1)
         k = int(np.argmin(d))
         aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 else line[k]
         if arrived and math.dist(ctx.xy, line[-1]) > 0.4:
             aim = line[-1]
+        along = line[min(k + 1, len(line) - 1)] - line[max(k - 1, 0)]
+        along = along / max(float(np.linalg.norm(along)), 1e-9)
+        offset = _CLIMB_OFFSETS_M[s.climb_bumps % len(_CLIMB_OFFSETS_M)]
+        aim = aim + offset * np.array([-along[1], along[0]])
         bearing = math.atan2(aim[1] - ctx.xy[1], aim[0] - ctx.xy[0]) - ctx.yaw
         bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
         half_turn = 0.5 * math.radians(self.body.turn_angle_deg)
         if abs(bearing) > half_turn:
             return (Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT), None
-        if ctx.observation.collided and s.climb_steps % 3 == 0:
-            return Action.TURN_LEFT, None
         return Action.MOVE_FORWARD, None
 
     def _climb_line(self, stair: StairDetection, going_up: bool) -> NDArray[np.float64]:

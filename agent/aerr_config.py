@@ -82,6 +82,12 @@ class AerrConfig(BaseModel):
         default=2, ge=1, description="Looks into one hole, from spots apart, until a staircase down is found there."
     )
     reminisce_keypoints: int = Field(default=2, ge=0, description="Keypoints revisited in stage 1 (target verification).")
+    floor_budget_steps: int = Field(
+        default=150, ge=0,
+        description="Exploration steps on a floor after which, once a staircase to an unexplored floor is known, "
+                    "the agent reminisces and changes floors (0: only when no frontiers remain, as the paper "
+                    "states; in a 500-step budget that leaves too little for the next floor).",
+    )
     replan_every_steps: int = Field(
         default=4, ge=1,
         description="Steps a frontier choice and its path are kept before J(f) and the path are computed again "
@@ -102,6 +108,8 @@ PRESETS: dict[str, AerrConfig] = {
     "exp_rem": _preset(use_recovery=False),
     "fixed_no_mllm": _preset(use_reasoner=False, objective={"mode": "fixed"}),
     "dynamic_no_mllm": _preset(use_reasoner=False),
-    "nearest_frontier": _preset(selection="nearest_frontier", use_reasoner=False, use_recovery=False, use_reminiscing=False),
-    "greedy_value": _preset(selection="greedy_value", use_reasoner=False, use_recovery=False, use_reminiscing=False),
+    "nearest_frontier": _preset(selection="nearest_frontier", use_reasoner=False, use_recovery=False,
+                                use_reminiscing=False, floor_budget_steps=0),
+    "greedy_value": _preset(selection="greedy_value", use_reasoner=False, use_recovery=False, use_reminiscing=False,
+                            floor_budget_steps=0),
 }

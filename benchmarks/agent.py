@@ -122,7 +122,8 @@ def main() -> None:
     t0 = time.time()
     houses = make_episodes(args.seed, args.houses, args.episodes, args.inter_floor_share, args.width, args.height)
     runs = [r for r in args.runs.split(",") if r]
-    jobs = [(seed, episodes, run, args.width, args.height, out_file) for run in runs for seed, episodes in houses]
+    # House by house, every run on it: a run cut short still compares the runs on the same episodes.
+    jobs = [(seed, episodes, run, args.width, args.height, out_file) for seed, episodes in houses for run in runs]
     with ProcessPoolExecutor(args.workers) as pool:
         results = [row for rows in pool.map(run_house, jobs) for row in rows]
     by_run = {run: [r for r in results if r["run"] == run] for run in runs}

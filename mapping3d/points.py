@@ -42,7 +42,8 @@ def floor_crossings_xy(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_w
     passed through a hole in the floor. NaN depth is unknown and never counts. Depth 0 also
     means "nearer than the sensor's minimum" (0.5 m in Habitat): callers check that nothing
     stood between the camera and a no-return crossing. No-return pixels within two strided
-    pixels of a return nearer than `near_return_m` are left out for the same reason.
+    pixels of a return nearer than `near_return_m`, or with no return farther than their
+    crossing above them in their column, are left out for the same reason.
     """
     depth = depth_m[::stride_px, ::stride_px].astype(np.float64)
     rows = np.arange(0, depth_m.shape[0], stride_px, dtype=np.float64)
@@ -57,11 +58,16 @@ def floor_crossings_xy(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_w
     with np.errstate(divide="ignore", invalid="ignore"):
         d_cross = np.where(down, (floor_z_m - c[2]) / rays[..., 2], np.inf)
     return_z = c[2] + depth * rays[..., 2]
-    # No return next to a near one is the near side of the sensor's range, not a hole.
+    # No return may also be the near side of the sensor's range (a wall too close). It counts
+    # only away from near returns and below a return in its image column farther than its
+    # crossing: the line of sight in that direction runs on past where the floor should be.
     near = ((depth > 0) & (depth < near_return_m)).astype(np.uint8)
     beside_near = cv2.dilate(near, np.ones((5, 5), np.uint8)).astype(bool)
+    valid = np.where(np.isfinite(depth), depth, 0.0)
+    farthest_above = np.vstack([np.zeros((1, depth.shape[1])), np.maximum.accumulate(valid, axis=0)[:-1]])
+    open_view = (depth == 0) & ~beside_near & (farthest_above > d_cross)
     through = np.isfinite(depth) & (d_cross > 0) & (d_cross <= max_depth_m) & (
-        ((depth == 0) & ~beside_near) | (return_z < floor_z_m - below_m))
+        open_view | (return_z < floor_z_m - below_m))
     return c[None, :2] + d_cross[through][:, None] * rays[..., :2][through], depth[through] == 0
 
 

@@ -112,6 +112,25 @@ def test_explore_stuck_and_no_frontiers(world) -> None:
     _covers(Mode.EXPLORE, "no_frontiers")
 
 
+def test_floor_budget_sends_the_agent_to_known_stairs(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    s.mode, s.goal = Mode.EXPLORE, None
+    assert agent._frontiers(ctx), "frontiers remain on this floor"
+    s.floor_explore_steps[s.floor_id] = agent.config.floor_budget_steps
+    assert agent._explore(ctx)[1] != "floor_budget_spent", "no staircase known: the floor is explored on"
+    agent.mapper.stairs = [_stair_at(ctx.xy + np.array([2.0, 0.0]), s.floor_id, None)]
+    assert agent._explore(ctx) == (None, "floor_budget_spent")
+    assert TRANSITIONS[(Mode.EXPLORE, "floor_budget_spent")] is Mode.REMINISCE
+    agent._enter(Mode.REMINISCE, ctx)
+    s.mode = Mode.REMINISCE
+    assert agent._reminisce(ctx)[1] != "new_frontiers", "frontiers left on a floor left early do not hold the agent"
+    assert s.reminisce_queue and s.reminisce_queue[-1][0] == "stairs"
+    _covers(Mode.EXPLORE, "floor_budget_spent")
+
+
 def test_recover_far_uses_waypoints_then_returns(world) -> None:
     agent, obs = _agent(world)
     obs = _warm(agent, world[1], obs, 14)

@@ -41,6 +41,7 @@ def test_rays_through_a_hole_cross_where_the_floor_is_missing() -> None:
 
     # No return (beyond the sensor's range) counts too; NaN is unknown and does not.
     depth[hole] = 0.0
+    depth[0, :] = 4.9  # a far wall seen above the hole
     xy0, no_return0 = floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)
     assert len(xy0) == int(hole.sum()) and no_return0.all()
     depth[hole] = np.nan
@@ -51,6 +52,8 @@ def test_no_return_beside_a_near_return_is_not_a_hole() -> None:
     """A wall closer than the sensor's minimum range also returns 0: pixels next to near returns are left out."""
     K, T = _camera()
     depth = np.zeros((H, W), np.float32)
+    assert len(floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)[0]) == 0, "nothing seen past the floor: no evidence"
+    depth[:2, :] = 4.9  # the top rows see a far wall: the view runs on past the floor
     depth[:, : W // 2] = 0.6  # a wall filling the left half, just beyond the minimum range
     xy, _ = floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)
     assert len(xy) > 0 and (xy[:, 1] < 0).all(), "only the right half, away from the wall, counts"
