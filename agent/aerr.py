@@ -10,7 +10,13 @@ RECOVER (far goal: OMPL path cut into waypoints; near goal: fine-grained actions
 REMINISCE (stage 1: revisit unconfirmed sightings and keypoints the reasoner picks;
 stage 2: go to a staircase, or the keypoint most likely to lead to one), CLIMB (follow
 the stair's tread line to the next floor), NAVIGATE (approach a confirmed target and
-STOP), DONE.
+STOP), INSPECT (walk to the edge of a hole in the floor and look down into it: a
+staircase going down shows no tread to a level camera, only rays that pass through the
+floor, `FloorLayers.drops`), DONE.
+
+Beyond the paper: a floor is left for known stairs to an unexplored floor after
+`floor_budget_steps` of exploration (the paper waits for the frontiers to run out), and
+a frontier choice and its path are kept `replan_every_steps` steps.
 """
 
 from __future__ import annotations

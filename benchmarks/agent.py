@@ -114,18 +114,44 @@ def main() -> None:
     parser.add_argument("--runs", default=",".join(RUNS), help="Comma-separated runs: " + ", ".join(RUNS))
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
     parser.add_argument("--out", type=Path, default=Path("out/bench_agent"), help="Folder for the per-episode JSONL.")
+    parser.add_argument("--summarize", type=Path, default=None,
+                        help="Only report on an existing per-episode JSONL (a run cut short): the houses every run finished.")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    runs = [r for r in args.runs.split(",") if r]
+    t0 = time.time()
+    if args.summarize is not None:
+        report(finished_houses(args.summarize, runs), runs, args, t0)
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     out_file = str(args.out / f"episodes_seed{args.seed}.jsonl")
     Path(out_file).write_text("")
-    t0 = time.time()
     houses = make_episodes(args.seed, args.houses, args.episodes, args.inter_floor_share, args.width, args.height)
-    runs = [r for r in args.runs.split(",") if r]
     # House by house, every run on it: a run cut short still compares the runs on the same episodes.
     jobs = [(seed, episodes, run, args.width, args.height, out_file) for seed, episodes in houses for run in runs]
     with ProcessPoolExecutor(args.workers) as pool:
         results = [row for rows in pool.map(run_house, jobs) for row in rows]
+    report(results, runs, args, t0)
+
+
+def finished_houses(path: Path, runs: list[str]) -> list[dict]:
+    """Rows of the houses on which every run finished the same episodes (a JSONL cut short)."""
+    try:
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    except (OSError, json.JSONDecodeError) as e:
+        raise SystemExit(f"{path}: cannot read the per-episode JSONL ({e})") from e
+    episodes = {(r["house"], r["run"]): set() for r in rows}
+    for r in rows:
+        episodes[(r["house"], r["run"])].add(r["episode_id"])
+    done = [h for h in sorted({r["house"] for r in rows})
+            if len({frozenset(episodes.get((h, run), ())) for run in runs}) == 1 and episodes.get((h, runs[0]))]
+    log = logging.getLogger("bench_agent")
+    log.warning("%s: %d of %d houses finished by every run", path, len(done), len({r['house'] for r in rows}))
+    return [r for r in rows if r["house"] in done and r["run"] in runs]
+
+
+def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: float) -> None:
+    """Print per-run summaries and, last, the figures as one JSON object."""
     by_run = {run: [r for r in results if r["run"] == run] for run in runs}
     summaries = {run: summary_of(rows) for run, rows in by_run.items() if rows}
     for run, s in summaries.items():
