@@ -81,17 +81,23 @@ def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
     return rows
 
 
+BUDGET_STEPS = 500  # the ObjectNav step budget (AerrConfig.K_max)
+
+
 def failure_cause(row: dict) -> str:
     """Why an episode failed, from its record (final mode, floors reached, STOP called)."""
     if row["success"]:
         return "success"
-    if row["inter_floor"] and len(row["floors_reached"]) <= 1 and not row["stop_called"]:
+    at_budget = row["steps"] >= BUDGET_STEPS  # the agent's STOP at its last step is not a choice
+    if row["inter_floor"] and len(row["floors_reached"]) <= 1 and (at_budget or not row["stop_called"]):
         return "never left the start floor"
-    if row["stop_called"] and row["final_mode"] == "done" and row["modes"].get("navigate"):
+    if not row["inter_floor"] and len(row["floors_reached"]) > 1 and (at_budget or not row["stop_called"]):
+        return "target on the start floor, but the agent changed floors"
+    if at_budget or not row["stop_called"]:
+        return f"step budget spent in {row['final_mode']}"
+    if row["final_mode"] == "done" and row["modes"].get("navigate"):
         return "stopped at a target outside the success radius (or a false one)"
-    if row["stop_called"]:
-        return "gave up: nothing left to explore"
-    return f"step budget spent in {row['final_mode']}"
+    return "gave up: nothing left to explore"
 
 
 def summary_of(rows: list[dict]) -> dict[str, float]:
@@ -134,6 +140,10 @@ def main() -> None:
     report(results, runs, args, t0)
 
 
+def _fmt(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3f}"
+
+
 def finished_houses(path: Path, runs: list[str]) -> list[dict]:
     """Rows of the houses on which every run finished the same episodes (a JSONL cut short)."""
     try:
@@ -156,8 +166,8 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
     summaries = {run: summary_of(rows) for run, rows in by_run.items() if rows}
     for run, s in summaries.items():
         causes = Counter(failure_cause(r) for r in by_run[run] if not r["success"])
-        print(f"{run:17s} SR {s['sr']:.3f} SPL {s['spl']:.3f} inter-floor SR {s['inter_floor_sr']} "
-              f"intra-floor SR {s['intra_floor_sr']} ({s['episodes']} episodes); failures: {dict(causes)}")
+        print(f"{run:17s} SR {s['sr']:.3f} SPL {s['spl']:.3f} inter-floor SR {_fmt(s['inter_floor_sr'])} "
+              f"intra-floor SR {_fmt(s['intra_floor_sr'])} ({s['episodes']} episodes); failures: {dict(causes)}")
     main_rows = by_run.get("aerr", [])
     figures = {
         "episodes": summaries.get("aerr", {}).get("episodes", 0),
