@@ -195,7 +195,10 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     if not (bottom_seen or top_seen):
         return None
     xy = surfaces.frame.xy_from_ij(cells_ij[:, 0], cells_ij[:, 1])
-    treads = _trim_end_treads(treads, xy, config)
+    trimmed = _trim_end_treads(treads, xy, config)
+    if len(trimmed) != len(treads):  # an end tread the trim emptied: its height does not mark the flight's end
+        return None
+    treads = trimmed
     centroids = np.array([xy[t].mean(axis=0) for t in treads])
     moves = np.linalg.norm(np.diff(centroids, axis=0), axis=1) / multiple
     long_moves = (moves < config.run_range_m[0]) | (moves > config.run_range_m[1])
