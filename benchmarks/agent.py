@@ -6,7 +6,8 @@ Generated houses of 2–3 floors, episodes with the requested inter-floor share 
 is kept across houses: a house whose goal categories are on every floor can have none),
 embedded backends. Runs: the full agent with a perfect detector, the full agent with the
 noisy detector, and the two baselines, all on the same episodes. Per-episode results go to
-`--out` as JSONL while the run goes on. The last printed line is one JSON object.
+`--out` as JSONL while the run goes on, house by house; `--summarize <jsonl>` reports on
+the houses every run finished (a run cut short). The last printed line is one JSON object.
 """
 
 from __future__ import annotations
