@@ -49,7 +49,7 @@ from aerrnav.mapping3d.layers import FloorLayers, hfov_rad_from_K
 from aerrnav.mapping3d.mapper import Mapper
 from aerrnav.mapping3d.stairs import StairDetection
 from aerrnav.planning.follower import WaypointFollower
-from aerrnav.planning.frontiers import Frontier, floor_frontiers
+from aerrnav.planning.frontiers import Frontier, explored_window, floor_frontiers
 from aerrnav.planning.information import fov_cells, information_gains
 from aerrnav.planning.keypoints import KeypointGraph
 from aerrnav.planning.objective import (
@@ -271,17 +271,13 @@ class AerrAgent:
             # A blocked step (a door jamb the map placed a few cm off, a low or thin object): side-step
             # toward the more open side, then the follower re-aims; repeated bumps turn further away.
             # Marking the map instead would seal narrow doorways.
-            s.bumps += 1
-            s.bump_queue = self._side_step(ctx, s.bumps)
-            s.path_cache = None
+            self._begin_side_step(ctx)
             if s.bumps > self.config.max_bumps_per_goal:  # the map cannot see what blocks: give the goal up
                 self._give_up_goal()
                 s.bumps = 0
         if s.mode in _BUMP_MODES and not s.bump_queue and self._turning_in_place():
             # Turns that cancel out with no step forward: the goal cannot be approached from here.
-            s.bumps += 1
-            s.bump_queue = self._side_step(ctx, s.bumps)
-            s.path_cache = None
+            self._begin_side_step(ctx)
             self._give_up_goal()
         if s.bump_queue and s.mode in _BUMP_MODES:
             self._perceive(ctx, update.new_doors)
@@ -582,13 +578,15 @@ class AerrAgent:
         drops = layers.drops
         if s.floor_id in s.inspected_cells:
             drops = drops & ~s.inspected_cells[s.floor_id]
-        if not drops.any():
+        window = explored_window(drops, margin=1)  # the holes' bounding box: labelling it is cheap
+        if window is None:
             return None
-        n, _, stats, centroids = cv2.connectedComponentsWithStats(drops.astype(np.uint8), connectivity=8)
+        i0, i1, j0, j1 = window
+        n, _, stats, centroids = cv2.connectedComponentsWithStats(drops[i0:i1, j0:j1].astype(np.uint8), connectivity=8)
         big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] * layers.frame.cell_m**2 >= self.config.min_drop_area_m2]
         if not big:
             return None
-        xy = [layers.frame.xy_from_ij(float(centroids[k, 1]), float(centroids[k, 0])) for k in big]  # cv2: (col, row)
+        xy = [layers.frame.xy_from_ij(i0 + float(centroids[k, 1]), j0 + float(centroids[k, 0])) for k in big]  # cv2: (col, row)
         best = min(xy, key=lambda p: math.dist(p, ctx.xy))
         return float(best[0]), float(best[1])
 
@@ -706,6 +704,13 @@ class AerrAgent:
             if actions:
                 return actions
         return near_recovery_actions(layers, ctx.xy, ctx.yaw, goal, self.config.recovery, self.body)
+
+    def _begin_side_step(self, ctx: _Step) -> None:
+        """Count a bump, queue the side-step for it and forget the path that led into it."""
+        s = self.state
+        s.bumps += 1
+        s.bump_queue = self._side_step(ctx, s.bumps)
+        s.path_cache = None
 
     def _side_step(self, ctx: _Step, bumps: int) -> list[Action]:
         """Turn toward the side with the longer free run and step: 30° on a first bump, 60° on a

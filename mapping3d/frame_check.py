@@ -19,12 +19,14 @@ class FrameError(ValueError):
 
 @dataclass(frozen=True)
 class CheckedFrame:
-    """Depth (H, W) float32 metres with invalid pixels set to 0, and what was found."""
+    """Depth (H, W) float32 metres with invalid pixels set to 0, and what was found
+    (`nonfinite`: the (H, W) mask of NaN/inf input pixels)."""
 
     depth_m: NDArray[np.float32]
     n_valid: int
     n_nonfinite: int
     usable: bool
+    nonfinite: NDArray[np.bool_]
 
 
 def check_frame(depth_m: NDArray, rgb: NDArray | None, K: NDArray, T_world_cam: NDArray,
@@ -50,4 +52,4 @@ def check_frame(depth_m: NDArray, rgb: NDArray | None, K: NDArray, T_world_cam: 
     depth32[nonfinite] = 0.0
     depth32[depth32 < min_depth_m] = 0.0
     n_valid = int(np.count_nonzero((depth32 > 0) & (depth32 <= max_depth_m)))
-    return CheckedFrame(depth32, n_valid, int(nonfinite.sum()), n_valid >= min_valid_px)
+    return CheckedFrame(depth32, n_valid, int(nonfinite.sum()), n_valid >= min_valid_px, nonfinite)

@@ -127,11 +127,11 @@ class Mapper:
             yaw = math.atan2(forward[1], forward[0])
             layers = self.map[self.floor_id]
             unknown_depth = frame.depth_m.copy()  # 0 = no return; NaN/inf input stays unknown
-            unknown_depth[~np.isfinite(np.asarray(depth_m, np.float32))] = np.nan
+            unknown_depth[frame.nonfinite] = np.nan
             crossings, no_return = floor_crossings_xy(unknown_depth, np.asarray(K, float), T, c.stride_px, layers.z_m,
                                                       c.max_depth_m, c.layers.drop_depth_m)
             layers.add_drop_crossings(T[:2, 3], crossings, no_return)
-            self.map[self.floor_id].sweep_view(T[:2, 3], yaw, hfov_rad_from_K(np.asarray(K, float), frame.depth_m.shape[1]))
+            layers.sweep_view(T[:2, 3], yaw, hfov_rad_from_K(np.asarray(K, float), frame.depth_m.shape[1]))
         clock.lap("layers")
         new_stairs: list[StairDetection] = []
         if new_floors:

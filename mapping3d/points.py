@@ -9,6 +9,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 
+def strided_rays_cam(shape_px: tuple[int, ...], K: NDArray[np.float64], stride_px: int) -> NDArray[np.float64]:
+    """Camera-frame rays (h, w, 3) of every `stride_px`-th pixel, scaled to z = 1 (point = ray · planar depth)."""
+    rows = np.arange(0, shape_px[0], stride_px, dtype=np.float64)
+    cols = np.arange(0, shape_px[1], stride_px, dtype=np.float64)
+    rays = np.empty((rows.size, cols.size, 3))
+    rays[..., 0] = ((cols - K[0, 2]) / K[0, 0])[None, :]
+    rays[..., 1] = ((rows - K[1, 2]) / K[1, 1])[:, None]
+    rays[..., 2] = 1.0
+    return rays
+
+
 def backproject_depth(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_world_cam: NDArray[np.float64],
                       stride_px: int, max_depth_m: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """World points of a strided depth grid and a validity mask, both on the (h, w) grid.
@@ -16,15 +27,7 @@ def backproject_depth(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_wo
     Returns `points_world` (h, w, 3) metres and `valid` (h, w): depth in (0, max_depth_m].
     """
     depth = depth_m[::stride_px, ::stride_px]
-    rows = np.arange(0, depth_m.shape[0], stride_px, dtype=np.float64)
-    cols = np.arange(0, depth_m.shape[1], stride_px, dtype=np.float64)
-    x_over_z = (cols - K[0, 2]) / K[0, 0]
-    y_over_z = (rows - K[1, 2]) / K[1, 1]
-    z = depth.astype(np.float64)
-    points_cam = np.empty((*depth.shape, 3))
-    points_cam[..., 0] = x_over_z[None, :] * z
-    points_cam[..., 1] = y_over_z[:, None] * z
-    points_cam[..., 2] = z
+    points_cam = strided_rays_cam(depth_m.shape, K, stride_px) * depth.astype(np.float64)[..., None]
     points_world = points_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
     valid = (depth > 0) & (depth <= max_depth_m)
     return points_world, valid
@@ -46,13 +49,7 @@ def floor_crossings_xy(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_w
     crossing above them in their column, are left out for the same reason.
     """
     depth = depth_m[::stride_px, ::stride_px].astype(np.float64)
-    rows = np.arange(0, depth_m.shape[0], stride_px, dtype=np.float64)
-    cols = np.arange(0, depth_m.shape[1], stride_px, dtype=np.float64)
-    rays_cam = np.empty((rows.size, cols.size, 3))
-    rays_cam[..., 0] = ((cols - K[0, 2]) / K[0, 0])[None, :]
-    rays_cam[..., 1] = ((rows - K[1, 2]) / K[1, 1])[:, None]
-    rays_cam[..., 2] = 1.0  # scaled so that the planar depth is the ray parameter
-    rays = rays_cam @ T_world_cam[:3, :3].T
+    rays = strided_rays_cam(depth_m.shape, K, stride_px) @ T_world_cam[:3, :3].T  # planar depth is the ray parameter
     c = T_world_cam[:3, 3]
     down = rays[..., 2] < -1e-6
     with np.errstate(divide="ignore", invalid="ignore"):
