@@ -60,7 +60,13 @@ from aerrnav.planning.objective import (
     frontier_values,
     score_frontiers,
 )
-from aerrnav.planning.paths import distance_field, nearest_traversable, shortest_path, traversable_mask
+from aerrnav.planning.paths import (
+    distance_field,
+    nearest_reachable,
+    nearest_traversable,
+    shortest_path,
+    traversable_mask,
+)
 from aerrnav.planning.recovery import (
     interval_waypoints,
     is_stuck,
@@ -176,6 +182,7 @@ class AgentState:
     path_cache: _PathCache | None = None
     goal_chosen_step: int = -10_000
     bumps: int = 0
+    bumped_headings: set[int] = field(default_factory=set)  # heading indices (turn steps) that bumped here
     errors: int = 0
     records: list[StepRecord] = field(default_factory=list)
 
@@ -267,6 +274,7 @@ class AerrAgent:
         bumped = obs.collided and layers is not None and s.records and s.records[-1].action == Action.MOVE_FORWARD.name
         if not obs.collided and s.records and s.records[-1].action == Action.MOVE_FORWARD.name:
             s.bumps = 0
+            s.bumped_headings.clear()
         if bumped and s.mode in _BUMP_MODES:
             # A blocked step (a door jamb the map placed a few cm off, a low or thin object): side-step
             # toward the more open side, then the follower re-aims; repeated bumps turn further away.
@@ -352,8 +360,26 @@ class AerrAgent:
         decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, path)
         if decision.status == "reached":
             return None
-        if decision.action is None:  # blocked: turn toward open space
-            return Action.TURN_LEFT
+        if decision.action is None:
+            # Blocked: the path hugs an obstacle closer than the follower's clearance. Plan again
+            # with that clearance; failing that, side-step toward the freest heading (a counted
+            # bump, so a goal that stays blocked is given up). Turning on the spot would not help:
+            # the follower's headings do not depend on the yaw.
+            margin = self.follower.config.clearance_margin_m + layers.frame.cell_m
+            wide = shortest_path(traversable_mask(layers, allow_unknown, margin_m=margin), layers.frame, ctx.xy, goal_xy,
+                                 snap_m=0.6)
+            if wide is not None:
+                self.state.path_cache = _PathCache(wide, (float(goal_xy[0]), float(goal_xy[1])), allow_unknown, self.state.step)
+                decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, wide)
+                if decision.status == "reached":
+                    return None
+        if decision.action is None:
+            self._begin_side_step(ctx)
+            queue = self.state.bump_queue
+            first = queue.pop(0)
+            if self.state.mode not in _BUMP_MODES:
+                queue.clear()  # RECOVER watches its own progress: one turn at a time
+            return first
         return decision.action
 
     def _cached_path(self, ctx: _Step, traversable: NDArray[np.bool_], goal_xy: NDArray[np.float64],
@@ -522,6 +548,8 @@ class AerrAgent:
         gains = information_gains(frontiers, layers, c.information)
         er = exploration_reward_from(c.objective, int(gains.union_revealable_cells), int(layers.explored.sum()),
                                      len(frontiers), s.frontiers_seen, s.step)
+        n_union = int(gains.union_revealable_cells)
+        u_share = n_union / max(1, n_union + int(layers.explored.sum()))  # |U(k)|/|E|: what the frontiers still reveal
         J = score_frontiers(V, gains.normalised, c.objective, er)
         alpha, beta = alpha_beta(er, c.objective)
         if c.use_reasoner and s.slow_hold > 0 and s.goal is not None:
@@ -534,13 +562,13 @@ class AerrAgent:
             if slow is not None:
                 k = slow
                 ctx.record["J_terms"] = {"V": float(V[k]), "I": float(gains.normalised[k]), "alpha": alpha, "beta": beta,
-                                         "ER": er, "J": float(J[k])}
+                                         "ER": er, "J": float(J[k]), "U_share": u_share}
                 return FrontierChoice(k, frontiers[k].xy_m, float(J[k]), False)
         choice = choose_frontier(J, xy, c.objective, s.goal)
         if choice is not None:
             k = choice.index
             ctx.record["J_terms"] = {"V": float(V[k]), "I": float(gains.normalised[k]), "alpha": alpha, "beta": beta,
-                                     "ER": er, "J": float(J[k])}
+                                     "ER": er, "J": float(J[k]), "U_share": u_share}
         return choice
 
     def _slow_thinking(self, ctx: _Step, frontiers: list[Frontier]) -> int | None:
@@ -587,6 +615,9 @@ class AerrAgent:
         if not big:
             return None
         xy = [layers.frame.xy_from_ij(i0 + float(centroids[k, 1]), j0 + float(centroids[k, 0])) for k in big]  # cv2: (col, row)
+        xy = [p for p in xy if not self._down_stairs_near((float(p[0]), float(p[1])))]  # a known stairwell
+        if not xy:
+            return None
         best = min(xy, key=lambda p: math.dist(p, ctx.xy))
         return float(best[0]), float(best[1])
 
@@ -713,20 +744,34 @@ class AerrAgent:
         s.path_cache = None
 
     def _side_step(self, ctx: _Step, bumps: int) -> list[Action]:
-        """Turn toward the side with the longer free run and step: 30° on a first bump, 60° on a
-        second, 90° on a third, then turn around."""
+        """Turn toward the freest heading not yet bumped at this spot and step.
+
+        Headings are the turn grid (12 for 30° turns); the one that bumped is remembered until
+        a step succeeds. Among the rest, the longest free run on the map (capped at 1 m) wins,
+        the smaller turn on a tie, so a first bump side-steps by one turn and an agent wedged
+        in a corner works through every heading instead of turning back and forth."""
         from aerrnav.planning.paths import free_run_m
 
         layers = ctx.layers
         assert layers is not None
         turn = math.radians(self.body.turn_angle_deg)
-        n_turns = 6 if bumps >= 4 else bumps
-        left = free_run_m(layers.blocked, layers.frame, ctx.xy, ctx.yaw + n_turns * turn, self.body.radius_m, 1.0)
-        right = free_run_m(layers.blocked, layers.frame, ctx.xy, ctx.yaw - n_turns * turn, self.body.radius_m, 1.0)
-        if bumps % 2 == 0:  # alternate sides when the first choice bumped too
-            left, right = right, left
-        side = Action.TURN_LEFT if left >= right else Action.TURN_RIGHT
-        return [side] * n_turns + [Action.MOVE_FORWARD]
+        n_headings = max(1, round(2 * math.pi / turn))
+        s = self.state
+        s.bumped_headings.add(round(ctx.yaw / turn) % n_headings)
+        if len(s.bumped_headings) >= n_headings:  # every heading bumped: the map and motion disagree, start over
+            s.bumped_headings = {round(ctx.yaw / turn) % n_headings}
+        here = round(ctx.yaw / turn)
+        candidates = []  # (free run m, -|turns|, side preference, signed turns); max wins
+        for k in range(1, n_headings):
+            n_turns = k if k <= n_headings // 2 else k - n_headings  # signed, the shortest way round
+            if (here + n_turns) % n_headings in s.bumped_headings:
+                continue
+            run = free_run_m(layers.blocked, layers.frame, ctx.xy, ctx.yaw + n_turns * turn, self.body.radius_m, 1.0)
+            prefer_left = (n_turns > 0) == (bumps % 2 == 1)  # alternate the side on ties bump by bump
+            candidates.append((round(4 * run) / 4, -abs(n_turns), prefer_left, n_turns))  # runs in steps of 0.25 m
+        n_turns = max(candidates)[3] if candidates else n_headings // 2
+        side = Action.TURN_LEFT if n_turns > 0 else Action.TURN_RIGHT
+        return [side] * abs(n_turns) + [Action.MOVE_FORWARD]
 
     def _free_directions(self, ctx: _Step) -> tuple[str, ...]:
         from aerrnav.planning.paths import free_run_m
@@ -763,7 +808,7 @@ class AerrAgent:
         layers = ctx.layers
         goal = nearest
         if layers is not None:
-            snapped = nearest_traversable(traversable_mask(layers, allow_unknown=True), layers.frame, nearest, 1.0)
+            snapped = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, nearest, 1.0)
             goal = snapped if snapped is not None else nearest
         action = self._move_to(ctx, goal)
         if action is None:

@@ -6,7 +6,8 @@ heights differ by at most a riser. A joined region is a staircase when its heigh
 at least `min_treads` distinct treads with a regular rise inside `rise_range_m`, its tread
 centroids advance by a tread run (`run_range_m`, at most `max_landings` longer moves across
 landings), its treads are at least `min_width_m` wide, and its first tread is one riser
-above the lower floor or its last one riser below the upper floor. Shelves (stacked at the
+above the lower floor or its last one riser below the upper floor (an end tread under the
+camera's lowest ray may be missing: one riser more). Shelves (stacked at the
 same cells), beds and tables (one level) and a single threshold step (one tread) fail
 these tests. Works for straight, L and U staircases, seen from below or from above.
 """
@@ -41,6 +42,12 @@ class StairConfig(BaseModel):
     min_treads: int = Field(default=3, ge=2, description="Distinct treads (landings included) a staircase needs.")
     min_width_m: float = Field(default=0.6, gt=0, description="Median tread width a staircase needs (m).")
     max_missing_treads: int = Field(default=2, ge=0, description="Treads that may be unseen between seen ones.")
+    unanchored_bottom_treads: int = Field(
+        default=3, ge=1,
+        description="Treads that must be seen for the bottom tread to be missing (one extra riser to the lower "
+                    "floor): from the foot of a flight the first tread lies under the camera's lowest ray. "
+                    "Two-level furniture stays out (min_treads levels are needed as well).",
+    )
     max_rise_std_m: float = Field(default=0.035, ge=0, description="Largest spread of the risers (m).")
     tread_gap_m: float = Field(default=0.06, gt=0, description="Heights further apart than this are different treads (m).")
     min_cells_per_tread: int = Field(default=3, ge=1, description="Cells a tread needs to count.")
@@ -187,9 +194,10 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     rise = float(rises.mean())
     tol = 0.5 * (r_hi - r_lo)
     # Seen from above, the top tread lies under the camera: it may be missing (one extra riser
-    # to the upper floor). The bottom must be anchored by its own tread (stacked furniture
-    # two risers high would pass otherwise).
-    bottom_steps = _rises_to(z[0] - lower.z_m, rise, tol, 0) if lower is not None else 0
+    # to the upper floor). Seen from the foot of the flight the first tread does: it may be
+    # missing when enough treads above it are seen (stacked furniture two risers high fails).
+    bottom_missing = 1 if len(treads) >= config.unanchored_bottom_treads else 0
+    bottom_steps = _rises_to(z[0] - lower.z_m, rise, tol, bottom_missing) if lower is not None else 0
     top_steps = _rises_to(upper.z_m - z[-1], rise, tol, min(config.max_missing_treads, 1)) if upper is not None else 0
     bottom_seen, top_seen = bottom_steps > 0, top_steps > 0
     if not (bottom_seen or top_seen):
@@ -218,6 +226,15 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     first, d_bottom = _end_anchor(centroids, long_moves, run)
     last, d_top = _end_anchor(centroids[::-1], long_moves[::-1], run)
     d_top = -d_top
+    missing_xy = first - 1.5 * run * d_bottom  # the far half of the missing tread: clear of the next one's nosing
+    if bottom_steps == 2 and lower is not None and (
+            _seen_between(surfaces, missing_xy, -np.inf, lower.z_m + 0.5 * rise)
+            or _seen_between(surfaces, missing_xy, float(z[0]) - 0.5 * rise, float(z[0]) + 0.5 * rise)):
+        # The missing first tread's place shows the floor or the next tread's level (a seat in
+        # front of a backrest): nothing is missing there.
+        bottom_seen = False
+        if not top_seen:
+            return None
     bottom = top = None
     if bottom_seen and lower is not None:
         p = first - ((bottom_steps - 0.5) * run + config.entry_offset_m) * d_bottom
@@ -237,6 +254,19 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
         rise_m=rise, run_m=run, n_treads=n_treads, z_range_m=(float(z[0]), float(z[-1])), confidence=confidence,
         treads_xyz_m=np.column_stack([centroids, [heights_m[t].mean() for t in treads]]),
     )
+
+
+def _seen_between(surfaces: SurfaceGrid, xy_m: NDArray[np.float64], z_from_m: float, z_to_m: float,
+                  radius_m: float = 0.1) -> bool:
+    """Whether an up-facing surface with z_from_m ≤ z < z_to_m was seen within `radius_m` of `xy_m`."""
+    frame = surfaces.frame
+    r = max(1, round(radius_m / frame.cell_m))
+    i, j, inside = frame.ij_from_xy(np.asarray(xy_m, float).reshape(1, 2))
+    if not inside[0]:
+        return False
+    i0, j0 = max(0, int(i[0]) - r), max(0, int(j[0]) - r)
+    k0, k1 = (int(np.clip(surfaces.bin_of(max(z, surfaces.z_min_m)), 0, surfaces.n_z)) for z in (z_from_m, z_to_m))
+    return bool(surfaces.counts[i0 : int(i[0]) + r + 1, j0 : int(j[0]) + r + 1, k0:k1].any())
 
 
 def _rises_to(dz_m: float, rise_m: float, tol_m: float, missing: int) -> int:

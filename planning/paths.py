@@ -11,6 +11,7 @@ cells are connected exactly when they are 4-connected.
     shortest_path     start → goal as (K, 2) world xy of cell centres, or None
     path_length_m     length of a polyline
     nearest_traversable   snap a point onto the traversable cells
+    nearest_reachable     snap a point onto the cells reachable from a start (its component)
 
 Speed (per-step use). The graph is built only over a window of the grid:
 `distance_field` crops to the bounding box of the traversable cells (exact) and, given
@@ -115,6 +116,22 @@ def nearest_traversable(
     if d2[k] > max_m**2:
         return None
     return centres[k]
+
+
+def nearest_reachable(
+    traversable: NDArray[np.bool_], frame: GridFrame, from_xy: NDArray[np.float64], xy: NDArray[np.float64],
+    max_m: float, snap_m: float = 0.6,
+) -> NDArray[np.float64] | None:
+    """Centre (2,) of the cell nearest to `xy` (within `max_m`, m) that a path from `from_xy` can
+    reach, or None. The start is snapped within `snap_m` as `shortest_path` snaps it; reachable
+    means in the start's 4-connected component (the path graph's connectivity). A target's
+    nearest traversable cell can be a pocket behind it that no path enters."""
+    start = nearest_traversable(traversable, frame, np.asarray(from_xy, float), snap_m)
+    if start is None:
+        return None
+    _, labels = cv2.connectedComponents(traversable.astype(np.uint8), connectivity=4)
+    i, j, _ = frame.ij_from_xy(start[None])
+    return nearest_traversable(labels == labels[i[0], j[0]], frame, xy, max_m)
 
 
 def _window_graph(traversable: NDArray[np.bool_], window: tuple[int, int, int, int], cell_m: float) -> csr_matrix:

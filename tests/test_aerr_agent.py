@@ -254,6 +254,41 @@ def test_navigate_reached_or_rejected(world) -> None:
     _covers(Mode.NAVIGATE, "reached")
 
 
+def test_a_wedged_agent_tries_every_heading(world) -> None:
+    """Bumps at one spot: each side-step turns to a heading not bumped there yet (12 for 30°
+    turns), never back and forth between two."""
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    turn = math.radians(agent.body.turn_angle_deg)
+    headings = {round(ctx.yaw / turn) % 12}
+    for bump in range(1, 12):
+        actions = agent._side_step(ctx, bump)
+        assert actions[-1] == Action.MOVE_FORWARD and all(a in (Action.TURN_LEFT, Action.TURN_RIGHT) for a in actions[:-1])
+        sign = 1 if actions[0] == Action.TURN_LEFT else -1
+        ctx.yaw += sign * (len(actions) - 1) * turn  # the turns done, the step bumped again
+        headings.add(round(ctx.yaw / turn) % 12)
+    assert len(headings) == 12
+    agent.state.bumped_headings.clear()  # a step that succeeds clears the memory
+    assert len(agent._side_step(ctx, 1)) == 2, "a fresh bump side-steps by one turn where the map is open"
+
+
+def test_a_blocked_follower_side_steps_instead_of_spinning(world) -> None:
+    from aerrnav.planning.follower import FollowerDecision
+
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    agent.state.mode = Mode.EXPLORE
+    agent.follower.step = lambda *a, **k: FollowerDecision(None, "blocked", None, np.zeros((0, 2)))  # type: ignore[method-assign]
+    goal = ctx.xy + np.array([1.0, 0.0])
+    first = agent._move_to(ctx, goal)
+    assert first in (Action.TURN_LEFT, Action.TURN_RIGHT)  # the side-step's first turn, the rest queued
+    assert agent.state.bumps == 1 and agent.state.bump_queue[-1] == Action.MOVE_FORWARD
+    agent.state.bump_queue.clear()
+    agent.state.mode = Mode.RECOVER  # RECOVER watches its own progress: nothing stays queued
+    agent._move_to(ctx, goal)
+    assert agent.state.bumps == 2 and not agent.state.bump_queue
+
+
 def test_every_transition_has_a_test() -> None:
     assert set(TRANSITIONS) == TESTED, set(TRANSITIONS) ^ TESTED
 

@@ -96,6 +96,25 @@ def test_mapper_sees_stairs_from_below_and_from_above() -> None:
     assert np.linalg.norm(np.subtract(stairs[0].top_entry_xyz_m, truth.top_entry_xyz)) < 0.3
 
 
+def test_stairs_seen_level_from_their_foot_miss_the_first_tread() -> None:
+    """Level camera at the first tread: the tread lies under the lowest ray (one riser more to
+    the floor), the treads above are seen, the place of the missing one is unseen."""
+    scene = staircase_scene("straight", riser_m=0.175)
+    truth = scene.stairs[0]
+    sim = EmbeddedSim(scene, SimConfig(width_px=320, height_px=240))
+    bottom, top = np.array(truth.bottom_entry_xyz), np.array(truth.top_entry_xyz)
+    up = (top[:2] - bottom[:2]) / np.linalg.norm(top[:2] - bottom[:2])
+    foot = bottom[:2] + 0.2 * up
+    mapper = Mapper()
+    for obs in _views(sim, (float(foot[0]), float(foot[1])), 0.0, math.atan2(up[1], up[0]), 0.0):
+        mapper.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
+    lowest = mapper.surfaces.z_of_bin(np.flatnonzero(mapper.surfaces.counts.reshape(-1, mapper.surfaces.n_z).any(0)))
+    assert not np.any((lowest > 0.1) & (lowest < 0.25)), "the first tread should be unseen from here"
+    stairs = mapper.stairs_from(mapper.floor_id)
+    assert len(stairs) == 1 and stairs[0].direction_from(mapper.floor_id) == "up"
+    assert np.linalg.norm(np.subtract(stairs[0].bottom_entry_xyz_m, truth.bottom_entry_xyz)) < 0.35
+
+
 def test_empty_nan_and_malformed_frames() -> None:
     from aerrnav.mapping3d.frame_check import FrameError
 

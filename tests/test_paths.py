@@ -15,6 +15,7 @@ from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
 from aerrnav.planning.paths import (
     distance_field,
     free_run_m,
+    nearest_reachable,
     nearest_traversable,
     obstacle_distance_m,
     path_from_field,
@@ -136,6 +137,24 @@ def test_source_off_traversable_gives_all_inf():
     field = distance_field(trav, f, xy(f, 25, 10))
     assert np.isinf(field.dist_m).all()
     assert (field.predecessor == -1).all()
+
+
+def test_nearest_reachable_skips_a_pocket_behind_the_object():
+    """An object (rows 30–33) against a wall (row 40): the cells between them are traversable
+    but closed off; the reachable cell nearest the object's back is in front of it."""
+    f = frame_of(60)
+    trav = np.ones((60, 60), bool)
+    trav[30:34, 10:50] = False  # the object
+    trav[40, :] = False  # the wall behind it
+    trav[34:40, [9, 50]] = False  # the pocket's ends
+    back = xy(f, 34, 30)  # a point on the object's back face
+    assert nearest_traversable(trav, f, back, 1.0) is not None  # the pocket
+    got = nearest_reachable(trav, f, xy(f, 5, 5), back, 1.0)
+    assert got is not None
+    i, _, _ = f.ij_from_xy(got[None])
+    assert i[0] < 30  # in front, where the start is
+    assert nearest_reachable(trav, f, xy(f, 5, 5), back, 0.1) is None  # nothing reachable that near
+    assert nearest_reachable(trav, f, xy(f, 36, 30), back, 1.0) is not None  # from inside the pocket: the pocket
 
 
 def test_snapping_and_nearest_traversable():
