@@ -275,10 +275,12 @@ class AerrAgent:
         if not obs.collided and s.records and s.records[-1].action == Action.MOVE_FORWARD.name:
             s.bumps = 0
             s.bumped_headings.clear()
-        if bumped and s.mode in _BUMP_MODES:
-            # A blocked step (a door jamb the map placed a few cm off, a low or thin object): side-step
-            # toward the more open side, then the follower re-aims; repeated bumps turn further away.
-            # Marking the map instead would seal narrow doorways.
+        if bumped and layers is not None and s.mode in _BUMP_MODES:
+            # A blocked step (a door jamb the map placed a few cm off, a low or thin object, a
+            # ledge): mark the contact point (one cell at the body's front: paths keep a radius
+            # from it, a doorway stays open) and side-step toward the freest heading.
+            ahead = self.body.radius_m + 0.5 * layers.frame.cell_m
+            layers.add_contact(xy + ahead * np.array([math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)]))
             self._begin_side_step(ctx)
             if s.bumps > self.config.max_bumps_per_goal:  # the map cannot see what blocks: give the goal up
                 self._give_up_goal()
@@ -333,6 +335,7 @@ class AerrAgent:
                 continue
             self.targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
                                        detection.score, s.step, s.floor_id)
+        self.targets.observe(obs.depth_m, obs.K, obs.T_world_cam, s.step)
         if s.floor_id is not None:
             self.keypoints.add_floor(s.floor_id)
             for door in new_doors:
@@ -792,6 +795,9 @@ class AerrAgent:
                 return None, "target_rejected"
             s.navigate, s.navigate_steps = min(confirmed, key=lambda t: t.distance_xy_m(ctx.xy)), 0
         target = s.navigate
+        if not self.targets.is_confirmed(target):  # looked at again and not detected: a hallucination or confusion
+            s.navigate = None
+            return None, "target_rejected"
         s.navigate_steps += 1
         ctx.record["frontier_xy"] = tuple(float(v) for v in target.center_xyz[:2])
         if target.distance_xy_m(ctx.xy) <= c.stop_radius_m:

@@ -2,8 +2,14 @@
 
 A detection's mask pixels are back-projected with the depth image into world points; points
 within `merge_radius_m` of a candidate join it (its points and the frames that saw it), else
-they start a new candidate. A candidate is confirmed once `confirm_views` frames saw it; one
-that a visit failed to confirm (`reject`) is kept as rejected so it is not chased again.
+they start a new candidate. Every frame, `observe` counts the candidates it looks at: enough
+of their points project into the image, within range, not behind a nearer surface. A
+candidate is confirmed once `confirm_views` frames detected it and it was detected in at
+least `min_detection_share` of the frames that looked at it: a real object is reported in
+most frames that see it, a hallucinated box or a confusion (a chair called a sofa) in few,
+however long the agent looks. A candidate can lose its confirmation that way while the agent
+approaches it (the re-check at approach). One that a visit failed to confirm (`reject`) is
+kept as rejected so it is not chased again.
 """
 
 from __future__ import annotations
@@ -26,6 +32,18 @@ class TargetConfig(BaseModel):
     max_points: int = Field(default=400, ge=10, description="Points kept per candidate (a random-free stride).")
     max_depth_m: float = Field(default=4.5, gt=0, description="Detections farther than this are ignored (m).")
     min_points: int = Field(default=5, ge=1, description="Valid depth points a detection needs.")
+    min_detection_share: float = Field(
+        default=0.5, ge=0, le=1,
+        description="Detected frames / frames that looked at a candidate needed to confirm it. 0.5 leaves room for "
+                    "misses and for views where the object is too small to detect, and stops repeated confusions.",
+    )
+    visible_points_share: float = Field(
+        default=0.3, gt=0, le=1, description="Share of a candidate's points in view for a frame to count as a look."
+    )
+    occlusion_tolerance_m: float = Field(
+        default=0.3, ge=0, description="A point is hidden when the depth at its pixel is nearer by more than this (m)."
+    )
+    look_sample_points: int = Field(default=64, ge=1, description="Points of a candidate projected per frame.")
 
 
 @dataclass
@@ -38,6 +56,7 @@ class TargetCandidate:
     floor_id: int | None
     views: set[int] = field(default_factory=set)
     score: float = 0.0
+    looks: set[int] = field(default_factory=set)  # frames whose view held the candidate (detected or not)
     rejected: bool = False
 
     @property
@@ -79,15 +98,47 @@ class TargetMemory:
         self.candidates.append(candidate)
         return candidate
 
+    def observe(self, depth_m: NDArray[np.float32], K: NDArray[np.float64], T_world_cam: NDArray[np.float64],
+                step: int) -> None:
+        """Count this frame as a look at every live candidate it sees (detected in it or not)."""
+        c = self.config
+        h, w = depth_m.shape
+        R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
+        for candidate in self.candidates:
+            if candidate.rejected:
+                continue
+            pts = candidate.points_world[:: max(1, len(candidate.points_world) // c.look_sample_points)]
+            cam = (pts - t) @ R  # world → camera (x right, y down, z forward)
+            z = cam[:, 2]
+            ahead = (z > 1e-6) & (z <= c.max_depth_m)
+            u = np.full(len(pts), -1, np.int64)
+            v = np.full(len(pts), -1, np.int64)
+            u[ahead] = np.rint(K[0, 0] * cam[ahead, 0] / z[ahead] + K[0, 2]).astype(np.int64)
+            v[ahead] = np.rint(K[1, 1] * cam[ahead, 1] / z[ahead] + K[1, 2]).astype(np.int64)
+            inside = ahead & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            seen = np.zeros(len(pts), bool)
+            d = depth_m[v[inside], u[inside]]
+            seen[inside] = np.isfinite(d) & (d > 0) & (d >= z[inside] - c.occlusion_tolerance_m)
+            if seen.mean() >= c.visible_points_share:
+                candidate.looks.add(step)
+
+    def is_confirmed(self, candidate: TargetCandidate) -> bool:
+        """Detected in `confirm_views` frames and in `min_detection_share` of the frames that looked at it."""
+        n = len(candidate.views)
+        return n >= self.config.confirm_views and n >= self.config.min_detection_share * len(candidate.looks | candidate.views)
+
     def confirmed(self, floor_id: int | None) -> list[TargetCandidate]:
         """Confirmed, not rejected candidates on a floor, most seen first."""
-        out = [c for c in self.candidates if not c.rejected and len(c.views) >= self.config.confirm_views
+        out = [c for c in self.candidates if not c.rejected and self.is_confirmed(c)
                and (floor_id is None or c.floor_id == floor_id)]
         return sorted(out, key=lambda c: (-len(c.views), c.candidate_id))
 
     def unconfirmed(self, floor_id: int | None) -> list[TargetCandidate]:
-        return [c for c in self.candidates if not c.rejected and len(c.views) < self.config.confirm_views
-                and (floor_id is None or c.floor_id == floor_id)]
+        """Sightings worth another look: too few detections so far, but no looks that missed them
+        more often than `min_detection_share` allows."""
+        share = self.config.min_detection_share
+        return [c for c in self.candidates if not c.rejected and not self.is_confirmed(c)
+                and len(c.views) >= share * len(c.looks | c.views) and (floor_id is None or c.floor_id == floor_id)]
 
     def reject(self, candidate: TargetCandidate) -> None:
         candidate.rejected = True

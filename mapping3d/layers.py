@@ -194,6 +194,14 @@ class FloorLayers:
         cv2.fillPoly(cone, [np.stack([pj, pi], axis=1).astype(np.int32)], 1)  # cv2 points are (col, row)
         self.explored |= cone.astype(bool)
 
+    def add_contact(self, xy_m: NDArray[np.float64]) -> None:
+        """Mark the cell at a world point (m) as an obstacle: a body contact the depth did not
+        show (a step blocked there: a low or thin object, a ledge, a jamb a few cm off)."""
+        i, j, inside = self.frame.ij_from_xy(np.asarray(xy_m, float).reshape(1, 2))
+        if inside[0]:
+            self.obstacle_counts[i[0], j[0]] = max(int(self.obstacle_counts[i[0], j[0]]), self.config.min_obstacle_points)
+            self._changed()
+
     def clear_stairs(self) -> None:
         self.stairs[:] = False
         self._changed()

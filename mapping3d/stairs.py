@@ -42,6 +42,11 @@ class StairConfig(BaseModel):
     min_treads: int = Field(default=3, ge=2, description="Distinct treads (landings included) a staircase needs.")
     min_width_m: float = Field(default=0.6, gt=0, description="Median tread width a staircase needs (m).")
     max_missing_treads: int = Field(default=2, ge=0, description="Treads that may be unseen between seen ones.")
+    unseen_top_treads: int = Field(
+        default=2, ge=0,
+        description="Top treads that may be missing (extra risers to the upper floor): at the head of a flight "
+                    "even a camera tilted 30° down sees the flight only from about 1 m out, two treads down.",
+    )
     unanchored_bottom_treads: int = Field(
         default=3, ge=1,
         description="Treads that must be seen for the bottom tread to be missing (one extra riser to the lower "
@@ -193,12 +198,12 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
         return None
     rise = float(rises.mean())
     tol = 0.5 * (r_hi - r_lo)
-    # Seen from above, the top tread lies under the camera: it may be missing (one extra riser
-    # to the upper floor). Seen from the foot of the flight the first tread does: it may be
+    # Seen from above, the top treads lie under the camera: up to `unseen_top_treads` may be
+    # missing (extra risers to the upper floor). Seen from the foot of the flight the first tread does: it may be
     # missing when enough treads above it are seen (stacked furniture two risers high fails).
     bottom_missing = 1 if len(treads) >= config.unanchored_bottom_treads else 0
     bottom_steps = _rises_to(z[0] - lower.z_m, rise, tol, bottom_missing) if lower is not None else 0
-    top_steps = _rises_to(upper.z_m - z[-1], rise, tol, min(config.max_missing_treads, 1)) if upper is not None else 0
+    top_steps = _rises_to(upper.z_m - z[-1], rise, tol, config.unseen_top_treads) if upper is not None else 0
     bottom_seen, top_seen = bottom_steps > 0, top_steps > 0
     if not (bottom_seen or top_seen):
         return None

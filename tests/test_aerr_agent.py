@@ -272,6 +272,24 @@ def test_a_wedged_agent_tries_every_heading(world) -> None:
     assert len(agent._side_step(ctx, 1)) == 2, "a fresh bump side-steps by one turn where the map is open"
 
 
+def test_a_bump_marks_the_contact_point(world) -> None:
+    """A blocked MOVE_FORWARD puts an obstacle cell at the body's front: paths keep clear of it."""
+    import dataclasses
+
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    agent.state.mode = Mode.EXPLORE
+    agent.state.records[-1].action = Action.MOVE_FORWARD.name
+    layers = agent.mapper.map[agent.state.floor_id]
+    xy, yaw = np.array(obs.pose.xyz_world[:2]), obs.pose.yaw_rad
+    front = xy + (agent.body.radius_m + 0.5 * layers.frame.cell_m) * np.array([math.cos(yaw), math.sin(yaw)])
+    i, j, _ = layers.frame.ij_from_xy(front[None])
+    assert not layers.obstacle[i[0], j[0]]
+    action = agent.act(dataclasses.replace(obs, collided=True))
+    assert layers.obstacle[i[0], j[0]] and layers.inflated[i[0], j[0]]
+    assert "bump" in agent.state.records[-1].events and action in (Action.TURN_LEFT, Action.TURN_RIGHT)
+
+
 def test_a_blocked_follower_side_steps_instead_of_spinning(world) -> None:
     from aerrnav.planning.follower import FollowerDecision
 

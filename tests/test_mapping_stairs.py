@@ -115,6 +115,24 @@ def test_stairs_seen_level_from_their_foot_miss_the_first_tread() -> None:
     assert np.linalg.norm(np.subtract(stairs[0].bottom_entry_xyz_m, truth.bottom_entry_xyz)) < 0.35
 
 
+def test_stairs_seen_from_past_their_head_miss_two_top_treads() -> None:
+    """Tilted 30° down, 0.6 m past the top entry: the two top treads lie under the camera (three
+    risers from the last seen tread to the floor); the flight is still found going down."""
+    scene = staircase_scene("straight", riser_m=0.175)
+    truth = scene.stairs[0]
+    sim = EmbeddedSim(scene, SimConfig(width_px=320, height_px=240))
+    bottom, top = np.array(truth.bottom_entry_xyz), np.array(truth.top_entry_xyz)
+    down = (bottom[:2] - top[:2]) / np.linalg.norm(bottom[:2] - top[:2])
+    spot = top[:2] + 0.6 * down
+    mapper = Mapper()
+    for obs in _views(sim, (float(spot[0]), float(spot[1])), STOREY_M, math.atan2(down[1], down[0]), -30.0):
+        mapper.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
+    stairs = mapper.stairs_from(mapper.floor_id)
+    assert len(stairs) == 1 and stairs[0].direction_from(mapper.floor_id) == "down"
+    assert STOREY_M - stairs[0].z_range_m[1] == pytest.approx(3 * truth.riser_m, abs=0.05)
+    assert np.linalg.norm(np.subtract(stairs[0].top_entry_xyz_m, truth.top_entry_xyz)) < 0.35
+
+
 def test_empty_nan_and_malformed_frames() -> None:
     from aerrnav.mapping3d.frame_check import FrameError
 

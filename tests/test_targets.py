@@ -1,0 +1,70 @@
+"""Target memory (agent/targets.py): detections merged into candidates, looks counted,
+confirmation by views and detection share, loss of confirmation on approach, occlusion."""
+
+from __future__ import annotations
+
+import numpy as np
+from aerrnav.agent.targets import TargetConfig, TargetMemory
+
+H, W = 60, 80
+K = np.array([[40.0, 0.0, 40.0], [0.0, 40.0, 30.0], [0.0, 0.0, 1.0]])
+T_WORLD_CAM = np.eye(4)  # camera at the origin looking down world +z
+
+
+def _wall(depth_m: float = 3.0) -> np.ndarray:
+    return np.full((H, W), depth_m, np.float32)
+
+
+def _box_mask() -> np.ndarray:
+    mask = np.zeros((H, W), bool)
+    mask[25:35, 35:45] = True
+    return mask
+
+
+def _detect(memory: TargetMemory, step: int, depth: np.ndarray | None = None):
+    depth = _wall() if depth is None else depth
+    candidate = memory.add_detection(_box_mask(), depth, K, T_WORLD_CAM, "sofa", 0.8, step, 0)
+    memory.observe(depth, K, T_WORLD_CAM, step)
+    return candidate
+
+
+def test_two_detected_frames_confirm_a_candidate() -> None:
+    memory = TargetMemory(TargetConfig(confirm_views=2))
+    first = _detect(memory, 1)
+    assert first is not None and memory.confirmed(0) == [] and memory.unconfirmed(0) == [first]
+    assert _detect(memory, 2) is first
+    assert memory.confirmed(0) == [first] and first.looks == {1, 2}
+
+
+def test_a_hallucination_looked_at_again_is_never_confirmed() -> None:
+    memory = TargetMemory(TargetConfig(confirm_views=2, min_detection_share=0.5))
+    ghost = _detect(memory, 1)
+    for step in range(2, 6):  # the same place in view, no detection
+        memory.observe(_wall(), K, T_WORLD_CAM, step)
+    assert ghost is not None and len(ghost.looks) == 5
+    _detect(memory, 6)  # a second hallucination at the same place: 2 of 6 looks
+    assert memory.confirmed(0) == []
+    assert memory.unconfirmed(0) == [], "a sighting the looks disproved is not worth a revisit"
+
+
+def test_a_confirmed_candidate_loses_confirmation_when_no_longer_detected() -> None:
+    memory = TargetMemory(TargetConfig(confirm_views=2, min_detection_share=0.5))
+    _detect(memory, 1)
+    candidate = _detect(memory, 2)
+    assert memory.is_confirmed(candidate)
+    for step in range(3, 6):
+        memory.observe(_wall(), K, T_WORLD_CAM, step)
+    assert not memory.is_confirmed(candidate) and memory.confirmed(0) == []
+
+
+def test_hidden_or_out_of_view_frames_are_not_looks() -> None:
+    memory = TargetMemory()
+    candidate = _detect(memory, 1)
+    memory.observe(_wall(1.0), K, T_WORLD_CAM, 2)  # a surface 2 m in front of it
+    turned = np.eye(4)
+    turned[:3, :3] = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # looking along world +x
+    memory.observe(_wall(), K, turned, 3)
+    memory.observe(np.full((H, W), np.nan, np.float32), K, T_WORLD_CAM, 4)  # no valid depth
+    assert candidate is not None and candidate.looks == {1}
+    memory.observe(_wall(3.2), K, T_WORLD_CAM, 5)  # the surface just behind: in view
+    assert candidate.looks == {1, 5}
