@@ -96,18 +96,26 @@ def test_mapper_sees_stairs_from_below_and_from_above() -> None:
     assert np.linalg.norm(np.subtract(stairs[0].top_entry_xyz_m, truth.top_entry_xyz)) < 0.3
 
 
-def test_stairs_seen_level_from_their_foot_miss_the_first_tread() -> None:
-    """Level camera at the first tread: the tread lies under the lowest ray (one riser more to
-    the floor), the treads above are seen, the place of the missing one is unseen."""
+def _mapped_along_flight(from_top: bool, into_flight_m: float, pitch_deg: float):
+    """A mapper fed three views from an entry of a straight flight, `into_flight_m` toward the
+    other end and facing it; with the staircase truth."""
     scene = staircase_scene("straight", riser_m=0.175)
     truth = scene.stairs[0]
     sim = EmbeddedSim(scene, SimConfig(width_px=320, height_px=240))
     bottom, top = np.array(truth.bottom_entry_xyz), np.array(truth.top_entry_xyz)
-    up = (top[:2] - bottom[:2]) / np.linalg.norm(top[:2] - bottom[:2])
-    foot = bottom[:2] + 0.2 * up
+    start, end = (top, bottom) if from_top else (bottom, top)
+    heading = (end[:2] - start[:2]) / np.linalg.norm(end[:2] - start[:2])
+    spot = start[:2] + into_flight_m * heading
     mapper = Mapper()
-    for obs in _views(sim, (float(foot[0]), float(foot[1])), 0.0, math.atan2(up[1], up[0]), 0.0):
+    for obs in _views(sim, (float(spot[0]), float(spot[1])), float(start[2]), math.atan2(heading[1], heading[0]), pitch_deg):
         mapper.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
+    return mapper, truth
+
+
+def test_stairs_seen_level_from_their_foot_miss_the_first_tread() -> None:
+    """Level camera at the first tread: the tread lies under the lowest ray (one riser more to
+    the floor), the treads above are seen, the place of the missing one is unseen."""
+    mapper, truth = _mapped_along_flight(False, 0.2, 0.0)
     lowest = mapper.surfaces.z_of_bin(np.flatnonzero(mapper.surfaces.counts.reshape(-1, mapper.surfaces.n_z).any(0)))
     assert not np.any((lowest > 0.1) & (lowest < 0.25)), "the first tread should be unseen from here"
     stairs = mapper.stairs_from(mapper.floor_id)
@@ -118,15 +126,7 @@ def test_stairs_seen_level_from_their_foot_miss_the_first_tread() -> None:
 def test_stairs_seen_from_past_their_head_miss_two_top_treads() -> None:
     """Tilted 30° down, 0.6 m past the top entry: the two top treads lie under the camera (three
     risers from the last seen tread to the floor); the flight is still found going down."""
-    scene = staircase_scene("straight", riser_m=0.175)
-    truth = scene.stairs[0]
-    sim = EmbeddedSim(scene, SimConfig(width_px=320, height_px=240))
-    bottom, top = np.array(truth.bottom_entry_xyz), np.array(truth.top_entry_xyz)
-    down = (bottom[:2] - top[:2]) / np.linalg.norm(bottom[:2] - top[:2])
-    spot = top[:2] + 0.6 * down
-    mapper = Mapper()
-    for obs in _views(sim, (float(spot[0]), float(spot[1])), STOREY_M, math.atan2(down[1], down[0]), -30.0):
-        mapper.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
+    mapper, truth = _mapped_along_flight(True, 0.6, -30.0)
     stairs = mapper.stairs_from(mapper.floor_id)
     assert len(stairs) == 1 and stairs[0].direction_from(mapper.floor_id) == "down"
     assert STOREY_M - stairs[0].z_range_m[1] == pytest.approx(3 * truth.riser_m, abs=0.05)
