@@ -856,7 +856,7 @@ class AerrAgent:
                     s.reminisce_queue.pop(0)
                     s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
                     return None, "stairs_reached"
-                if action is None or s.reminisce_visit_steps > 80:  # no way to the entry: try other stairs
+                if action is None or s.reminisce_visit_steps > self.config.stairs_visit_max_steps:  # no way there: try other stairs
                     s.reminisce_queue.pop(0)
                     s.reminisce_visit_steps = 0
                     s.failed_stairs.append(tuple(stair.center_xy_m))
@@ -870,7 +870,7 @@ class AerrAgent:
                 continue
             s.reminisce_visit_steps += 1
             action = self._move_to(ctx, np.array(xy))
-            if action is None or s.reminisce_visit_steps > 60:
+            if action is None or s.reminisce_visit_steps > self.config.keypoint_visit_max_steps:
                 s.reminisce_queue.pop(0)
                 s.reminisce_visit_steps = 0
                 for candidate in self.targets.unconfirmed(s.floor_id):

@@ -68,6 +68,12 @@ class AerrConfig(BaseModel):
     slow_thinking_hold_steps: int = Field(default=20, ge=1, description="Steps the reasoner's chosen frontier is kept.")
     navigate_max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
     climb_max_steps: int = Field(default=70, ge=1, description="Steps on a staircase before the climb counts as failed.")
+    stairs_visit_max_steps: int = Field(
+        default=160, ge=1,
+        description="Steps to reach a staircase's entry before trying other stairs: a house's far side is 15 m "
+                    "(60 steps of 0.25 m) away, twice that with turns and detours.",
+    )
+    keypoint_visit_max_steps: int = Field(default=60, ge=1, description="Steps to reach a keypoint being revisited.")
     climb_overshoot_m: float = Field(default=1.0, ge=0, description="Walk this far past the last tread onto the new floor (m).")
     min_drop_area_m2: float = Field(
         default=0.1, ge=0, description="Holes in the floor (drop cells) smaller than this (m²) are not inspected."

@@ -210,6 +210,12 @@ def _open_cells(scene_rc, origin_xy, heights: NDArray[np.float32], present: NDAr
         pts = (base[near][:, None, :] + np.stack([np.zeros(n_samples), np.zeros(n_samples), offsets], 1)[None]).reshape(-1, 3)
         d = distances(pts).reshape(near.size, n_samples)
         is_open[near] = (d > threshold).all(axis=1)
+    # A standing place needs the body height free straight above it: the band above skips the
+    # first max_climb, so a sliver of floor under a step's edge would pass (the agent could stand
+    # there and then face a step of riser + floor finish).
+    above = np.full(heights.shape, np.inf)
+    above[:-1] = np.where(np.isnan(heights[1:]), np.inf, heights[1:] - heights[:-1])
+    is_open &= above[lev, ix, iy] >= body.height_m
     out = np.zeros_like(present)
     out[lev, ix, iy] = is_open
     return out

@@ -109,3 +109,19 @@ def test_unreachable_start_is_a_clear_error() -> None:
     sim = EmbeddedSim(staircase_scene("straight"), SMALL)
     with pytest.raises(UnreachableStartError, match="start_position"):
         sim.reset(_episode((-5.0, -5.0, 0.0), 0.0))
+
+
+def test_no_standing_place_under_a_step_edge() -> None:
+    """Generated houses put a 2 cm floor finish on the slab; under the first tread's edge the
+    slab shows through a column whose next surface (the tread, a riser up) is within max_climb:
+    no walkable node may have another surface less than the body height above it."""
+    from aerrnav.datasets.env import AgentBody
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+
+    graph = build_navgraph(generate_house(204, HouseConfig(n_floors=(2, 3))))
+    level, i, j = np.nonzero(graph.node_of >= 0)
+    above = np.full(level.shape, np.inf)
+    has_next = level + 1 < graph.heights.shape[0]
+    nxt = graph.heights[np.minimum(level + 1, graph.heights.shape[0] - 1), i, j]
+    above[has_next] = np.where(np.isnan(nxt[has_next]), np.inf, nxt[has_next] - graph.heights[level, i, j][has_next])
+    assert level.size > 1000 and (above >= AgentBody().height_m).all()
