@@ -131,7 +131,7 @@ class StepRecord:
     action: str
     floor_id: int | None
     frontier_xy_m: tuple[float, float] | None = None
-    J_terms: dict[str, float] = field(default_factory=dict)
+    J_terms: dict[str, float] = field(default_factory=dict)  # V, I, alpha, beta, ER, J, U_share (|U(k)|/|E|)
     reasoner: str = ""
     compute_ms: float = 0.0
     error: str = ""
@@ -365,9 +365,9 @@ class AerrAgent:
             return None
         if decision.action is None:
             # Blocked: the path hugs an obstacle closer than the follower's clearance. Plan again
-            # with that clearance; failing that, side-step toward the freest heading (a counted
-            # bump, so a goal that stays blocked is given up). Turning on the spot would not help:
-            # the follower's headings do not depend on the yaw.
+            # with that clearance; failing that, side-step toward the freest heading (counted as
+            # a bump). Turning on the spot would not help: the follower's headings do not depend
+            # on the yaw.
             margin = self.follower.config.clearance_margin_m + layers.frame.cell_m
             wide = shortest_path(traversable_mask(layers, allow_unknown, margin_m=margin), layers.frame, ctx.xy, goal_xy,
                                  snap_m=0.6)
