@@ -6,8 +6,9 @@ heights differ by at most a riser. A joined region is a staircase when its heigh
 at least `min_treads` distinct treads with a regular rise inside `rise_range_m`, its tread
 centroids advance by a tread run (`run_range_m`, at most `max_landings` longer moves across
 landings), its treads are at least `min_width_m` wide, and its first tread is one riser
-above the lower floor or its last one riser below the upper floor (an end tread under the
-camera's lowest ray may be missing: one riser more). Shelves (stacked at the
+above the lower floor or its last one riser below the upper floor (end treads under the
+camera's lowest ray may be missing: up to `unseen_top_treads` at the top, one at the bottom
+where nothing was seen in its place). Shelves (stacked at the
 same cells), beds and tables (one level) and a single threshold step (one tread) fail
 these tests. Works for straight, L and U staircases, seen from below or from above.
 """
@@ -51,7 +52,8 @@ class StairConfig(BaseModel):
         default=3, ge=1,
         description="Treads that must be seen for the bottom tread to be missing (one extra riser to the lower "
                     "floor): from the foot of a flight the first tread lies under the camera's lowest ray. "
-                    "Two-level furniture stays out (min_treads levels are needed as well).",
+                    "Its place must show no surface at the floor's or the next tread's level (a seat before a "
+                    "backrest does).",
     )
     max_rise_std_m: float = Field(default=0.035, ge=0, description="Largest spread of the risers (m).")
     tread_gap_m: float = Field(default=0.06, gt=0, description="Heights further apart than this are different treads (m).")
@@ -199,8 +201,9 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     rise = float(rises.mean())
     tol = 0.5 * (r_hi - r_lo)
     # Seen from above, the top treads lie under the camera: up to `unseen_top_treads` may be
-    # missing (extra risers to the upper floor). Seen from the foot of the flight the first tread does: it may be
-    # missing when enough treads above it are seen (stacked furniture two risers high fails).
+    # missing (extra risers to the upper floor). Seen from the foot of the flight the first
+    # tread does: it may be missing when enough treads above it are seen and its place shows
+    # nothing (checked below; a sofa's seat in front of its back fails that).
     bottom_missing = 1 if len(treads) >= config.unanchored_bottom_treads else 0
     bottom_steps = _rises_to(z[0] - lower.z_m, rise, tol, bottom_missing) if lower is not None else 0
     top_steps = _rises_to(upper.z_m - z[-1], rise, tol, config.unseen_top_treads) if upper is not None else 0
