@@ -75,7 +75,8 @@ def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
         row = run.result.to_dict() | {"run": run_name, "house": house_seed, "agent_step_ms": statistics.median(compute),
                                       "errors": agent.state.errors, "final_mode": agent.state.mode.value,
                                       "modes": dict(Counter(r.mode for r in agent.state.records)),
-                                      "floors_reached": sorted({r.floor_id for r in agent.state.records if r.floor_id is not None})}
+                                      "floors_reached": sorted({r.floor_id for r in agent.state.records if r.floor_id is not None}),
+                                      "image_px": [width, height]}
         rows.append(row)
         with open(out_file, "a") as f:
             f.write(json.dumps(row) + "\n")
@@ -128,7 +129,7 @@ def main() -> None:
     runs = [r for r in args.runs.split(",") if r]
     t0 = time.time()
     if args.summarize is not None:
-        report(finished_houses(args.summarize, runs), runs, args, t0)
+        report(finished_houses(args.summarize, runs), runs, args, None)
         return
     args.out.mkdir(parents=True, exist_ok=True)
     out_file = str(args.out / f"episodes_seed{args.seed}.jsonl")
@@ -139,6 +140,11 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         results = [row for rows in pool.map(run_house, jobs) for row in rows]
     report(results, runs, args, t0)
+
+
+def _image_px(rows: list[dict]) -> list[int] | None:
+    sizes = {tuple(r["image_px"]) for r in rows if "image_px" in r}
+    return list(sizes.pop()) if len(sizes) == 1 else None
 
 
 def _fmt(value: float | None) -> str:
@@ -161,8 +167,9 @@ def finished_houses(path: Path, runs: list[str]) -> list[dict]:
     return [r for r in rows if r["house"] in done and r["run"] in runs]
 
 
-def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: float) -> None:
-    """Print per-run summaries and, last, the figures as one JSON object."""
+def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: float | None) -> None:
+    """Print per-run summaries and, last, the figures as one JSON object (t0: the start of a
+    live run; None when summarizing a JSONL, whose image size comes from its rows, if recorded)."""
     by_run = {run: [r for r in results if r["run"] == run] for run in runs}
     summaries = {run: summary_of(rows) for run, rows in by_run.items() if rows}
     for run, s in summaries.items():
@@ -183,8 +190,8 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
         "greedy_value_inter_floor_sr": summaries.get("greedy_value", {}).get("inter_floor_sr"),
         "agent_step_ms": statistics.median([r["agent_step_ms"] for r in main_rows]) if main_rows else None,
         "agent_errors": sum(r["errors"] for r in results),
-        "image_px": [args.width, args.height],
-        "wall_s": round(time.time() - t0, 1),
+        "image_px": _image_px(results) or ([args.width, args.height] if t0 is not None else None),
+        "wall_s": round(time.time() - t0, 1) if t0 is not None else None,
     }
     print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in figures.items()}))
 
