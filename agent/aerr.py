@@ -549,10 +549,9 @@ class AerrAgent:
             ctx.record["J_terms"] = {"V": float(V[k])}
             return FrontierChoice(k, frontiers[k].xy_m, float(V[k]), False)
         gains = information_gains(frontiers, layers, c.information)
-        er = exploration_reward_from(c.objective, int(gains.union_revealable_cells), int(layers.explored.sum()),
-                                     len(frontiers), s.frontiers_seen, s.step)
-        n_union = int(gains.union_revealable_cells)
-        u_share = n_union / max(1, n_union + int(layers.explored.sum()))  # |U(k)|/|E|: what the frontiers still reveal
+        n_union, n_explored = int(gains.union_revealable_cells), int(layers.explored.sum())
+        er = exploration_reward_from(c.objective, n_union, n_explored, len(frontiers), s.frontiers_seen, s.step)
+        u_share = n_union / max(1, n_union + n_explored)  # |U(k)|/|E|: what the frontiers still reveal
         J = score_frontiers(V, gains.normalised, c.objective, er)
         alpha, beta = alpha_beta(er, c.objective)
         if c.use_reasoner and s.slow_hold > 0 and s.goal is not None:
@@ -760,10 +759,10 @@ class AerrAgent:
         turn = math.radians(self.body.turn_angle_deg)
         n_headings = max(1, round(2 * math.pi / turn))
         s = self.state
-        s.bumped_headings.add(round(ctx.yaw / turn) % n_headings)
-        if len(s.bumped_headings) >= n_headings:  # every heading bumped: the map and motion disagree, start over
-            s.bumped_headings = {round(ctx.yaw / turn) % n_headings}
         here = round(ctx.yaw / turn)
+        s.bumped_headings.add(here % n_headings)
+        if len(s.bumped_headings) >= n_headings:  # every heading bumped: the map and motion disagree, start over
+            s.bumped_headings = {here % n_headings}
         candidates = []  # (free run m, -|turns|, side preference, signed turns); max wins
         for k in range(1, n_headings):
             n_turns = k if k <= n_headings // 2 else k - n_headings  # signed, the shortest way round
