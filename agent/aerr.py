@@ -59,6 +59,7 @@ from aerrnav.planning.objective import (
     exploration_reward_from,
     frontier_values,
     score_frontiers,
+    travel_discounted_information,
 )
 from aerrnav.planning.paths import (
     distance_field,
@@ -178,6 +179,7 @@ class AgentState:
     budget_reminisce: bool = False
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)
     explored_floors: set[int] = field(default_factory=set)
+    reopened_floors: set[int] = field(default_factory=set)
     bump_queue: list[Action] = field(default_factory=list)
     path_cache: _PathCache | None = None
     goal_chosen_step: int = -10_000
@@ -552,7 +554,8 @@ class AerrAgent:
         n_union, n_explored = int(gains.union_revealable_cells), int(layers.explored.sum())
         er = exploration_reward_from(c.objective, n_union, n_explored, len(frontiers), s.frontiers_seen, s.step)
         u_share = n_union / max(1, n_union + n_explored)  # |U(k)|/|E|: what the frontiers still reveal
-        J = score_frontiers(V, gains.normalised, c.objective, er)
+        info = travel_discounted_information(gains.raw, d, c.objective)
+        J = score_frontiers(V, info, c.objective, er)
         alpha, beta = alpha_beta(er, c.objective)
         if c.use_reasoner and s.slow_hold > 0 and s.goal is not None:
             s.slow_hold -= 1
@@ -560,21 +563,25 @@ class AerrAgent:
             if near:
                 return FrontierChoice(near[0], frontiers[near[0]].xy_m, float(J[near[0]]), True)
         if c.use_reasoner and s.step - s.last_slow_step >= c.slow_thinking_cooldown_steps:
-            slow = self._slow_thinking(ctx, frontiers)
+            slow = self._slow_thinking(ctx, frontiers, d)
             if slow is not None:
                 k = slow
-                ctx.record["J_terms"] = {"V": float(V[k]), "I": float(gains.normalised[k]), "alpha": alpha, "beta": beta,
+                ctx.record["J_terms"] = {"V": float(V[k]), "I": float(info[k]), "alpha": alpha, "beta": beta,
                                          "ER": er, "J": float(J[k]), "U_share": u_share}
                 return FrontierChoice(k, frontiers[k].xy_m, float(J[k]), False)
         choice = choose_frontier(J, xy, c.objective, s.goal)
         if choice is not None:
             k = choice.index
-            ctx.record["J_terms"] = {"V": float(V[k]), "I": float(gains.normalised[k]), "alpha": alpha, "beta": beta,
+            ctx.record["J_terms"] = {"V": float(V[k]), "I": float(info[k]), "alpha": alpha, "beta": beta,
                                      "ER": er, "J": float(J[k]), "U_share": u_share}
         return choice
 
-    def _slow_thinking(self, ctx: _Step, frontiers: list[Frontier]) -> int | None:
-        """At a doorframe: describe each image region and let the reasoner pick its frontier."""
+    def _slow_thinking(self, ctx: _Step, frontiers: list[Frontier], distance_m: NDArray[np.float64]) -> int | None:
+        """At a doorframe: describe each image region and let the reasoner pick its frontier.
+
+        A region's frontier is the one nearest its bearing among those within
+        `slow_thinking_max_distance_m` (geodesic `distance_m`): a frontier farther off in the
+        same bearing belongs to a room behind the one in view."""
         s, obs = self.state, ctx.observation
         regions = split_by_doorframes(obs, self.instance_categories)
         if not any(r.kind == "door" for r in regions):
@@ -584,7 +591,8 @@ class AerrAgent:
         bearings = (bearings + math.pi) % (2 * math.pi) - math.pi
         candidates, frontier_of = [], []
         for region in regions:
-            inside = np.flatnonzero(np.abs(bearings - region.bearing_rad) <= 0.5 * region.span_rad + 0.1)
+            inside = np.flatnonzero((np.abs(bearings - region.bearing_rad) <= 0.5 * region.span_rad + 0.1)
+                                    & (distance_m <= self.config.slow_thinking_max_distance_m))
             if inside.size == 0:
                 continue
             mask = region.mask(obs.depth_m.shape)
@@ -889,7 +897,29 @@ class AerrAgent:
             s.budget_reminisce = False
             if self._frontiers(ctx):
                 return None, "new_frontiers"
+        if self._reopen(ctx):
+            return None, "new_frontiers"
         return None, "exhausted"
+
+    def _reopen(self, ctx: _Step) -> bool:
+        """Once per floor, while `reopen_min_steps_left` steps remain: forget the dropped
+        frontiers, failed goals and failed stairs (most were dropped for a blocked path or a
+        timeout, and the map has grown since) and explore again rather than STOP empty-handed."""
+        s = self.state
+        if (s.floor_id is None or s.floor_id in s.reopened_floors
+                or self.config.K_max - s.step < self.config.reopen_min_steps_left):
+            return False
+        s.reopened_floors.add(s.floor_id)
+        s.dropped_xy.pop(s.floor_id, None)
+        s.goal_failures.clear()
+        s.failed_stairs.clear()
+        s.reminisce_started = False
+        s.explored_floors.discard(s.floor_id)
+        if self._frontiers(ctx) or self._stairs_to_try(ctx):
+            log.info("step %d: floor %d exhausted; dropped frontiers and failed stairs reopened", s.step, s.floor_id)
+            return True
+        s.explored_floors.add(s.floor_id)
+        return False
 
     def _reminisce_plan(self, ctx: _Step) -> list[tuple[str, tuple[float, float]]]:
         s, c = self.state, self.config

@@ -65,6 +65,12 @@ class AerrConfig(BaseModel):
     slow_thinking_cooldown_steps: int = Field(
         default=15, ge=1, description="Steps between two slow-thinking calls (a doorframe stays in view a while)."
     )
+    slow_thinking_max_distance_m: float = Field(
+        default=6.0, gt=0,
+        description="Frontiers farther than this (m, geodesic) are no region's candidate in slow thinking: a region "
+                    "seen through a doorframe is the next room, and a far frontier in its bearing sent the agent "
+                    "across the house and back.",
+    )
     slow_thinking_hold_steps: int = Field(default=20, ge=1, description="Steps the reasoner's chosen frontier is kept.")
     navigate_max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
     climb_max_steps: int = Field(default=70, ge=1, description="Steps on a staircase before the climb counts as failed.")
@@ -86,6 +92,11 @@ class AerrConfig(BaseModel):
     inspect_max_steps: int = Field(default=90, ge=2, description="Steps to reach, face and look into a hole before giving up.")
     inspect_looks: int = Field(
         default=2, ge=1, description="Looks into one hole, from spots apart, until a staircase down is found there."
+    )
+    reopen_min_steps_left: int = Field(
+        default=60, ge=0,
+        description="A floor with nothing left to visit has its dropped frontiers and failed stairs reopened once, "
+                    "if at least this many steps remain (60 steps reach 15 m); STOP only after that.",
     )
     reminisce_keypoints: int = Field(default=2, ge=0, description="Keypoints revisited in stage 1 (target verification).")
     floor_budget_steps: int = Field(

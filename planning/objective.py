@@ -18,6 +18,14 @@ The terms of ER on our layers (each ratio clipped to [0, 1], 0 when its denomina
 As the paper writes α(k), α ≤ α_min for every k: "α_min" is α's ceiling, reached only
 when ER = 0. With α_min = β_max = 1 (the defaults) α + β = 1 at every step, so J stays on
 one scale and the fixed preset (α = β = 0.5) is the dynamic rule at ER = 0.5.
+
+Travel cost in I(f): the paper's I(f | F) counts what a frontier would reveal but not what
+reaching it costs, and S_dist enters J only through α(k)·V(f). Early in an episode ER is
+high, so α(k) is small and S_dist weighs little (0.3·(1 − ER) ≈ 0.09 at ER = 0.7 with the
+defaults): the agent crossed the house again and again for slightly larger gains. With
+`information_travel_scale_m` = λ > 0, I(f) is the classic gain·exp(−cost) of next-best-view
+exploration (González-Baños and Latombe): I(f) = I_raw(f)·exp(−d(r, f)/λ), rescaled so the
+best frontier has 1 (`travel_discounted_information`). λ = 0 gives the paper's I(f).
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from aerrnav.planning.information import normalise_information
 from aerrnav.planning.value_map import frontier_value
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -58,6 +67,9 @@ class ObjectiveConfig(BaseModel):
                                     "Eq. 1; not α(k)). Semantics lead, as in VLFM.")
     value_dist_weight: float = Field(default=0.3, ge=0, description="Weight of S_dist in V(f) (the paper's constant β "
                                      "of Eq. 1; not β(k)): proximity breaks near-ties.")
+    information_travel_scale_m: float = Field(
+        default=5.0, ge=0, description="λ of I(f) = I_raw(f)·exp(−d(r, f)/λ) (m, geodesic; module docstring); 0: the "
+        "paper's I(f) without travel cost. 5 m, one sensor range: a frontier a view away keeps 37 % of its gain.")
     hysteresis_margin: float = Field(default=0.01, ge=0, description="Keep the current frontier unless its J has fallen "
                                      "by more than this (J units) since chosen; VLFM's 0.01.")
     match_radius_m: float = Field(default=0.5, ge=0, description="A frontier within this of the current goal is the "
@@ -136,6 +148,19 @@ def frontier_values(s_sem: NDArray[np.float64], distance_m: NDArray[np.float64],
     return frontier_value(s_sem, distance_m, config.d_max_m, config.value_sem_weight, config.value_dist_weight)
 
 
+def travel_discounted_information(raw_gain: NDArray[np.float64], distance_m: NDArray[np.float64],
+                                  config: ObjectiveConfig) -> NDArray[np.float64]:
+    """I(f) in [0, 1]: I_raw(f)·exp(−d(r, f)/λ) over its maximum (λ = 0: I_raw over its maximum).
+
+    `raw_gain` in any unit (value·m²), `distance_m` geodesic from the agent (inf: unreachable, 0).
+    """
+    raw = np.asarray(raw_gain, float)
+    if config.information_travel_scale_m > 0:
+        d = np.asarray(distance_m, float)
+        raw = raw * np.where(np.isfinite(d), np.exp(-np.maximum(d, 0.0) / config.information_travel_scale_m), 0.0)
+    return normalise_information(raw)
+
+
 def score_frontiers(values: NDArray[np.float64], informations: NDArray[np.float64], config: ObjectiveConfig,
                     er: float) -> NDArray[np.float64]:
     """J(f) = α(k)·V(f) + β(k)·I(f | F) for each candidate."""
@@ -187,5 +212,5 @@ def count_new_frontiers(seen_xy_m: NDArray[np.float64], current_xy_m: NDArray[np
 __all__ = [
     "FrontierChoice", "FrontierScore", "ObjectiveConfig", "ObjectiveMode", "alpha_beta", "choose_frontier",
     "count_new_frontiers", "explorable_cells", "exploration_reward", "exploration_reward_from", "frontier_values",
-    "score_frontiers", "score_records",
+    "score_frontiers", "score_records", "travel_discounted_information",
 ]

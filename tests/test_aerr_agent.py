@@ -182,6 +182,62 @@ def test_reminisce_events(world) -> None:
     _covers(Mode.REMINISCE, "exhausted")
 
 
+def _drop_every_frontier(agent: AerrAgent, ctx) -> None:
+    from aerrnav.planning.frontiers import floor_frontiers
+
+    for f in floor_frontiers(ctx.layers, agent.config.frontiers):
+        agent._drop(f.xy_m)
+
+
+def _floor_with_every_frontier_dropped(world):
+    """A warmed agent in REMINISCE with no stairs, no keypoints and every frontier dropped."""
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    agent.mapper.stairs = []
+    agent.keypoints = type(agent.keypoints)()
+    _drop_every_frontier(agent, ctx)
+    agent.state.mode = Mode.REMINISCE
+    return agent, ctx
+
+
+def test_an_exhausted_floor_reopens_its_dropped_frontiers_once(world) -> None:
+    agent, ctx = _floor_with_every_frontier_dropped(world)
+    assert agent._frontiers(ctx) == []
+    agent._enter(Mode.REMINISCE, ctx)
+    assert agent._reminisce(ctx) == (None, "new_frontiers")  # reopened, not STOP
+    assert agent._frontiers(ctx) and agent.state.floor_id not in agent.state.explored_floors
+
+    _drop_every_frontier(agent, ctx)
+    agent._enter(Mode.REMINISCE, ctx)
+    assert agent._reminisce(ctx) == (None, "exhausted")  # once per floor
+
+
+def test_no_reopening_without_the_steps_to_use_it(world) -> None:
+    agent, ctx = _floor_with_every_frontier_dropped(world)
+    agent.state.step = agent.config.K_max - agent.config.reopen_min_steps_left + 1
+    agent._enter(Mode.REMINISCE, ctx)
+    assert agent._reminisce(ctx) == (None, "exhausted")
+
+
+def test_slow_thinking_offers_only_frontiers_near_enough(world, monkeypatch) -> None:
+    import aerrnav.agent.aerr as aerr_module
+    from aerrnav.agent.perception import ImageRegion
+
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    frontiers = agent._frontiers(ctx)
+    assert frontiers
+    whole = ImageRegion(0, 160, "door", 0.0, 2 * math.pi)  # every bearing is inside
+    monkeypatch.setattr(aerr_module, "split_by_doorframes", lambda obs, cats: [whole, whole])
+    asked: list[int] = []
+    monkeypatch.setattr(agent.reasoner, "choose_waypoint", lambda target, cands: (asked.append(len(cands)) or 0, ""))
+    far = np.full(len(frontiers), agent.config.slow_thinking_max_distance_m + 1.0)
+    assert agent._slow_thinking(ctx, frontiers, far) is None and asked == []
+    near = np.full(len(frontiers), 1.0)
+    assert agent._slow_thinking(ctx, frontiers, near) is not None and asked == [2]
+
+
 def test_climb_arrives_or_fails(world) -> None:
     agent, obs = _agent(world)
     ctx = _ctx(agent, obs)

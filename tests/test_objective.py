@@ -23,6 +23,7 @@ from aerrnav.planning.objective import (
     frontier_values,
     score_frontiers,
     score_records,
+    travel_discounted_information,
 )
 from aerrnav.planning.value_map import frontier_semantic_scores
 from pydantic import ValidationError
@@ -161,3 +162,25 @@ def test_one_fast_thinking_step_on_a_swept_room():
     scores = score_frontiers(values, gains.normalised, config, er)
     choice = choose_frontier(scores, xy, config)
     assert choice is not None and choice.index == int(np.argmax(scores))
+
+
+def test_travel_cost_lets_a_near_frontier_beat_a_slightly_larger_far_one() -> None:
+    config = ObjectiveConfig()
+    raw = np.array([0.8, 1.0])  # the far frontier would reveal 25 % more
+    distance = np.array([1.0, 12.0])
+    info = travel_discounted_information(raw, distance, config)
+    assert info.max() == pytest.approx(1.0) and info[0] > info[1]
+    lam = config.information_travel_scale_m
+    assert info[1] / info[0] == pytest.approx((1.0 / 0.8) * math.exp(-(12.0 - 1.0) / lam))
+
+
+def test_no_travel_cost_is_the_papers_information_term() -> None:
+    config = ObjectiveConfig(information_travel_scale_m=0.0)
+    info = travel_discounted_information(np.array([0.8, 1.0]), np.array([1.0, 12.0]), config)
+    assert info.tolist() == pytest.approx([0.8, 1.0])
+
+
+def test_an_unreachable_frontier_has_no_information_worth_travelling_for() -> None:
+    info = travel_discounted_information(np.array([1.0, 0.1]), np.array([math.inf, 2.0]), ObjectiveConfig())
+    assert info.tolist() == pytest.approx([0.0, 1.0])
+    assert travel_discounted_information(np.zeros(2), np.ones(2), ObjectiveConfig()).tolist() == [0.0, 0.0]
