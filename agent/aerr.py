@@ -26,6 +26,7 @@ import logging
 import math
 import time
 import traceback
+import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,6 +43,7 @@ from aerrnav.agent.perception import (
     Situation,
     split_by_doorframes,
 )
+from aerrnav.agent.stair_sightings import StairSightings
 from aerrnav.agent.targets import TargetCandidate, TargetMemory
 from aerrnav.datasets.env import Action, AgentBody, Observation
 from aerrnav.datasets.episode import Episode
@@ -81,6 +83,11 @@ from numpy.typing import NDArray
 log = logging.getLogger(__name__)
 
 
+def detector_seed(episode_id: str) -> int:
+    """The noise seed of an episode: crc32, not hash(), whose str values change between processes."""
+    return zlib.crc32(episode_id.encode())
+
+
 class Mode(enum.Enum):
     SPIN = "spin"
     EXPLORE = "explore"
@@ -115,6 +122,8 @@ TRANSITIONS: dict[tuple[Mode, str], Mode] = {
     (Mode.NAVIGATE, "reached"): Mode.DONE,
 }
 
+
+_STAIR_SEARCH = ("stair_sighting", "stair_keypoint")  # stage-2 places of S_rem, visited then looked around
 
 _CLIMB_OFFSETS_M = (0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45)  # sideways aim shifts on a blocked climb
 
@@ -180,6 +189,7 @@ class AgentState:
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)
     explored_floors: set[int] = field(default_factory=set)
     reopened_floors: set[int] = field(default_factory=set)
+    stairs_near_steps: int = 0
     bump_queue: list[Action] = field(default_factory=list)
     path_cache: _PathCache | None = None
     goal_chosen_step: int = -10_000
@@ -228,6 +238,7 @@ class AerrAgent:
         self.state = AgentState()
         self.mapper = Mapper(config.mapper)
         self.targets = TargetMemory(config.targets)
+        self.stair_sightings = StairSightings(config.stair_sightings)
         self.keypoints = KeypointGraph()
         self._handlers = {Mode.SPIN: self._spin, Mode.EXPLORE: self._explore, Mode.RECOVER: self._recover,
                           Mode.REMINISCE: self._reminisce, Mode.CLIMB: self._climb, Mode.NAVIGATE: self._navigate,
@@ -239,9 +250,10 @@ class AerrAgent:
         self.state = AgentState(target=episode.object_category, spin_left=self.config.initial_spin_turns)
         self.mapper = Mapper(self.config.mapper)
         self.targets = TargetMemory(self.config.targets)
+        self.stair_sightings = StairSightings(self.config.stair_sightings)
         self.keypoints = KeypointGraph()
         if hasattr(self.detector, "reset"):
-            self.detector.reset(abs(hash(episode.episode_id)) & 0xFFFFFFFF)
+            self.detector.reset(detector_seed(episode.episode_id))
 
     def act(self, observation: Observation) -> Action:
         t0 = time.perf_counter()
@@ -338,6 +350,10 @@ class AerrAgent:
             self.targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
                                        detection.score, s.step, s.floor_id)
         self.targets.observe(obs.depth_m, obs.K, obs.T_world_cam, s.step)
+        if self.config.use_reminiscing and layers is not None and s.floor_id is not None:
+            for detection in self.detector.detect(obs, ["stairs"]):
+                if detection.mask is not None:
+                    self.stair_sightings.add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, s.floor_id, layers.z_m)
         if s.floor_id is not None:
             self.keypoints.add_floor(s.floor_id)
             for door in new_doors:
@@ -483,7 +499,8 @@ class AerrAgent:
             return None, "stuck"
         if s.floor_id is not None:
             spent = s.floor_explore_steps[s.floor_id] = s.floor_explore_steps.get(s.floor_id, 0) + 1
-            if 0 < c.floor_budget_steps <= spent and self._stairs_to_try(ctx) and s.floor_id not in s.explored_floors:
+            if (0 < c.floor_budget_steps <= spent and s.floor_id not in s.explored_floors
+                    and (self._stairs_to_try(ctx) or self._stair_sighting() is not None)):
                 s.budget_reminisce = True
                 return None, "floor_budget_spent"
         if s.goal is not None and s.step - s.goal_chosen_step < c.replan_every_steps and self._still_frontier(ctx, s.goal.xy_m):
@@ -845,6 +862,12 @@ class AerrAgent:
                 self.keypoints.mark_floor_explored(s.floor_id)
             s.reminisce_queue = self._reminisce_plan(ctx)
         # Visit the queued places: unconfirmed sightings and keypoints (stage 1), then stairs (stage 2).
+        queue = s.reminisce_queue
+        if (queue and any(k in _STAIR_SEARCH for k, _ in queue) and not any(k == "stairs" for k, _ in queue)
+                and (found := self._stairs_to_try(ctx))):
+            # Stage 2 found a staircase on the way: go there instead of searching on.
+            queue[:] = [("stairs", tuple(float(v) for v in found[0].center_xy_m))]
+            s.reminisce_visit_steps = s.spin_left = 0
         while s.reminisce_queue:
             kind, xy = s.reminisce_queue[0]
             if kind == "stairs":
@@ -853,7 +876,14 @@ class AerrAgent:
                     s.reminisce_queue.pop(0)
                     continue
                 entry = np.array(stair.entry_from(s.floor_id)[:2])  # type: ignore[index]
-                if math.dist(ctx.xy, entry) <= 0.4 or (math.dist(ctx.xy, entry) <= 1.0 and self._on_stairs(ctx)):
+                near = math.dist(ctx.xy, entry) <= self.config.stairs_near_m
+                s.stairs_near_steps = s.stairs_near_steps + 1 if near else 0
+                # At the entry, on the stairs, or near it and blocked (an entry mapped against a wall,
+                # a give-up after bumps): CLIMB aligns with the tread line from here.
+                if (math.dist(ctx.xy, entry) <= 0.4 or (near and self._on_stairs(ctx))
+                        or s.stairs_near_steps > self.config.stairs_near_max_steps
+                        or (near and s.reminisce_visit_steps > self.config.stairs_visit_max_steps)):
+                    s.stairs_near_steps = s.reminisce_visit_steps = 0
                     s.reminisce_queue.pop(0)
                     s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
                     return None, "stairs_reached"
@@ -876,14 +906,23 @@ class AerrAgent:
                 s.reminisce_queue.pop(0)
                 continue
             s.reminisce_visit_steps += 1
-            action = self._move_to(ctx, np.array(xy))
-            if action is None or s.reminisce_visit_steps > self.config.keypoint_visit_max_steps:
+            if kind == "stair_sighting":  # near enough to look: the flight is no place to stand
+                if (latest := self._stair_sighting()) is not None:  # the foot seen better on the way
+                    xy = latest
+                    s.reminisce_queue[0] = (kind, xy)
+                action = None if math.dist(ctx.xy, xy) <= 1.2 else self._move_to(ctx, self._reachable_near(ctx, xy))
+            else:
+                action = self._move_to(ctx, np.array(xy))
+            max_steps = self.config.stairs_visit_max_steps if kind == "stair_sighting" else self.config.keypoint_visit_max_steps
+            if action is None or s.reminisce_visit_steps > max_steps:
                 s.reminisce_queue.pop(0)
                 s.reminisce_visit_steps = 0
                 for candidate in self.targets.unconfirmed(s.floor_id):
                     if candidate.distance_xy_m(ctx.xy) < 2.0:
                         self.targets.reject(candidate)
-                if kind == "keypoint":
+                if kind == "stair_sighting" and s.floor_id is not None:
+                    self.stair_sightings.mark_visited(s.floor_id, xy)
+                if kind in ("keypoint", *_STAIR_SEARCH):
                     s.reminisce_queue.insert(0, ("look", xy))
                     s.spin_left = 12
                 continue
@@ -902,11 +941,11 @@ class AerrAgent:
         return None, "exhausted"
 
     def _reopen(self, ctx: _Step) -> bool:
-        """Once per floor, while `reopen_min_steps_left` steps remain: forget the dropped
+        """Part of S_rem. Once per floor, while `reopen_min_steps_left` steps remain: forget the dropped
         frontiers, failed goals and failed stairs (most were dropped for a blocked path or a
         timeout, and the map has grown since) and explore again rather than STOP empty-handed."""
         s = self.state
-        if (s.floor_id is None or s.floor_id in s.reopened_floors
+        if (not self.config.use_reminiscing or s.floor_id is None or s.floor_id in s.reopened_floors
                 or self.config.K_max - s.step < self.config.reopen_min_steps_left):
             return False
         s.reopened_floors.add(s.floor_id)
@@ -939,6 +978,8 @@ class AerrAgent:
         stairs = self._stairs_to_try(ctx)
         for stair in stairs[:1]:
             plan.append(("stairs", tuple(float(v) for v in stair.center_xy_m)))
+        if not stairs and (sighting := self._stair_sighting()) is not None:
+            plan.append(("stair_sighting", sighting))
         if c.use_reminiscing and c.use_reasoner and not stairs and s.floor_id is not None:
             from aerrnav.agent.perception import keypoint_summaries
 
@@ -947,8 +988,28 @@ class AerrAgent:
                 ranked, _ = self.reasoner.choose_keypoints(s.target, summaries, "find_stairs")
                 for kp_id in ranked[:2]:
                     kp = self.keypoints.keypoint(kp_id)
-                    plan.append(("keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
+                    plan.append(("stair_keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
         return plan
+
+    def _stair_sighting(self) -> tuple[float, float] | None:
+        """Where stairs were detected on this floor but no staircase is mapped or was tried (xy m)."""
+        s = self.state
+        if not self.config.use_reminiscing or s.floor_id is None:
+            return None
+        known: list[tuple[float, float]] = list(s.failed_stairs)
+        for st in self.mapper.stairs_from(s.floor_id):  # a mapped flight's treads and corners
+            known += [tuple(p) for p in st.footprint_xy_m] + [tuple(st.center_xy_m)]
+            if st.treads_xyz_m is not None:
+                known += [tuple(p) for p in st.treads_xyz_m[:, :2]]
+        return self.stair_sightings.goal(s.floor_id, known)
+
+    def _reachable_near(self, ctx: _Step, xy: tuple[float, float]) -> NDArray[np.float64]:
+        """The reachable cell nearest `xy` within 1.5 m (xy itself when none): stairs are no place to stand."""
+        layers = ctx.layers
+        if layers is None:
+            return np.array(xy)
+        near = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, np.array(xy), 1.5)
+        return np.array(xy) if near is None else near
 
     def _stairs_to_try(self, ctx: _Step) -> list[StairDetection]:
         """Stairs leaving this floor toward a floor not explored yet (or unknown), nearest first."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+from aerrnav.agent.stair_sightings import StairSightingConfig
 from aerrnav.agent.targets import TargetConfig
 from aerrnav.mapping3d.mapper import MapperConfig
 from aerrnav.planning.follower import FollowerConfig
@@ -50,6 +51,10 @@ class AerrConfig(BaseModel):
     recovery: RecoveryConfig = Field(default_factory=RecoveryConfig)
     follower: FollowerConfig = Field(default_factory=FollowerConfig)
     targets: TargetConfig = Field(default_factory=TargetConfig)
+    stair_sightings: StairSightingConfig = Field(
+        default_factory=StairSightingConfig,
+        description="Detected stairs the geometry has not confirmed: S_rem's stage 2 goes to look (with reminiscing on).",
+    )
     initial_spin_turns: int = Field(default=12, ge=0, description="Turns in place at the start and on a new floor (12 × 30°).")
     stop_radius_m: float = Field(
         default=0.75, gt=0,
@@ -78,6 +83,12 @@ class AerrConfig(BaseModel):
         default=160, ge=1,
         description="Steps to reach a staircase's entry before trying other stairs: a house's far side is 15 m "
                     "(60 steps of 0.25 m) away, twice that with turns and detours.",
+    )
+    stairs_near_m: float = Field(default=1.0, gt=0, description="Within this of a staircase's entry (m) the agent is near it.")
+    stairs_near_max_steps: int = Field(
+        default=6, ge=1,
+        description="Steps near an entry without reaching it (an entry mapped against a wall, bumps) before CLIMB "
+                    "takes over and aligns with the tread line.",
     )
     keypoint_visit_max_steps: int = Field(default=60, ge=1, description="Steps to reach a keypoint being revisited.")
     climb_overshoot_m: float = Field(default=1.0, ge=0, description="Walk this far past the last tread onto the new floor (m).")

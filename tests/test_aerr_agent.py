@@ -120,7 +120,8 @@ def test_floor_budget_sends_the_agent_to_known_stairs(world) -> None:
     s.mode, s.goal = Mode.EXPLORE, None
     assert agent._frontiers(ctx), "frontiers remain on this floor"
     s.floor_explore_steps[s.floor_id] = agent.config.floor_budget_steps
-    assert agent._explore(ctx)[1] != "floor_budget_spent", "no staircase known: the floor is explored on"
+    agent.stair_sightings.cells.clear()
+    assert agent._explore(ctx)[1] != "floor_budget_spent", "no staircase known or seen: the floor is explored on"
     agent.mapper.stairs = [_stair_at(ctx.xy + np.array([2.0, 0.0]), s.floor_id, None)]
     assert agent._explore(ctx) == (None, "floor_budget_spent")
     assert TRANSITIONS[(Mode.EXPLORE, "floor_budget_spent")] is Mode.REMINISCE
@@ -129,6 +130,31 @@ def test_floor_budget_sends_the_agent_to_known_stairs(world) -> None:
     assert agent._reminisce(ctx)[1] != "new_frontiers", "frontiers left on a floor left early do not hold the agent"
     assert s.reminisce_queue and s.reminisce_queue[-1][0] == "stairs"
     _covers(Mode.EXPLORE, "floor_budget_spent")
+
+
+def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    agent.mapper.stairs = []
+    agent.stair_sightings.cells.clear()
+    s.mode, s.goal = Mode.EXPLORE, None
+    s.floor_explore_steps[s.floor_id] = agent.config.floor_budget_steps
+    assert agent._explore(ctx)[1] != "floor_budget_spent"
+    seen = (float(ctx.xy[0]) + 3.0, float(ctx.xy[1]))
+    cell = agent.stair_sightings.config.cell_m
+    agent.stair_sightings.cells[s.floor_id] = {(int(seen[0] // cell), int(seen[1] // cell)): [10, 0.3]}
+    assert agent._explore(ctx) == (None, "floor_budget_spent")  # detected stairs are worth a look
+    agent._enter(Mode.REMINISCE, ctx)
+    s.mode = Mode.REMINISCE
+    agent._reminisce(ctx)
+    assert s.reminisce_queue[0][0] == "stair_sighting"
+    assert math.dist(s.reminisce_queue[0][1], seen) < cell
+    agent.mapper.stairs = [_stair_at(ctx.xy + np.array([2.0, 0.0]), s.floor_id, None)]  # mapped on the way
+    action, event = agent._reminisce(ctx)
+    assert event is None and action is not None
+    assert [kind for kind, _ in s.reminisce_queue] == ["stairs"]  # the search is over: go and climb
 
 
 def test_recover_far_uses_waypoints_then_returns(world) -> None:
@@ -175,6 +201,7 @@ def test_reminisce_events(world) -> None:
     _covers(Mode.REMINISCE, "stairs_reached")
 
     agent.mapper.stairs = []
+    agent.stair_sightings.cells.clear()
     agent._enter(Mode.REMINISCE, ctx)
     agent.keypoints = type(agent.keypoints)()  # no keypoints to revisit
     assert agent._reminisce(ctx) == (None, "exhausted")
@@ -195,6 +222,7 @@ def _floor_with_every_frontier_dropped(world):
     obs = _warm(agent, world[1], obs, 14)
     ctx = _ctx(agent, obs)
     agent.mapper.stairs = []
+    agent.stair_sightings.cells.clear()
     agent.keypoints = type(agent.keypoints)()
     _drop_every_frontier(agent, ctx)
     agent.state.mode = Mode.REMINISCE
@@ -389,6 +417,12 @@ def test_budget_is_respected(world) -> None:
         actions.append(agent.act(obs))
         obs = sim.step(actions[-1]) if actions[-1] is not Action.STOP else obs
     assert actions[-1] is Action.STOP and Action.STOP not in actions[:-1]
+
+
+def test_the_noise_seed_of_an_episode_is_the_same_in_every_process() -> None:
+    from aerrnav.agent.aerr import detector_seed
+
+    assert detector_seed("house_00200_000") == 0x627FAEB4  # crc32: no per-process hash salt
 
 
 def test_same_seed_same_trajectory(world) -> None:

@@ -1,0 +1,90 @@
+"""Stairs the detector saw but the geometry has not confirmed yet: where to go and look.
+
+mapping3d finds a flight from its treads, which a level camera sees only from near its foot
+or its head. A flight glimpsed through a stair bay's door, side on and mostly above the
+camera, is no staircase to the geometry, but the detector reports "stairs" there. Each
+such detection's pixels are back-projected (world m) and kept per floor on a coarse grid,
+with the highest stair point seen in each cell. A flight going up from the floor is low
+only near its foot (its side face reaches the floor everywhere, so the lowest point says
+nothing; the highest one is the tread there). The cell whose highest point is lowest is
+therefore nearest the foot: the agent goes there once the floor budget is spent
+(`AerrAgent._reminisce_plan`), so that the geometric detector sees the treads from the
+place it needs. Points below the floor (a flight going down) are left to the floor's
+holes (`FloorLayers.drops`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from aerrnav.mapping3d.points import backproject_depth
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class StairSightingConfig(BaseModel):
+    """Which stair pixels count and how they are kept."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    min_rise_m: float = Field(default=0.05, ge=0, description="Points this far above the floor or more count (m): "
+                              "not the floor in front of the first tread.")
+    max_rise_m: float = Field(default=3.5, gt=0, description="Points this far above the floor or less count (m): "
+                              "one storey (mapping3d's max_storey_m).")
+    cell_m: float = Field(default=0.25, gt=0, description="Grid cell the points are kept on (m).")
+    max_depth_m: float = Field(default=5.0, gt=0, description="Stair pixels farther than this are ignored (m).")
+    stride_px: int = Field(default=2, ge=1, description="Pixel stride of the back-projection.")
+    min_cell_points: int = Field(default=3, ge=1, description="Points a cell needs to be a sighting.")
+    visited_radius_m: float = Field(default=1.5, gt=0, description="Sightings this close to a visited one are done (m).")
+    max_visits: int = Field(default=2, ge=0, description="Sightings visited per floor at most (each costs a walk and a look).")
+
+
+@dataclass
+class StairSightings:
+    """Per floor: grid cell (i, j) of `cell_m` -> [point count, highest stair point above the floor (m)]."""
+
+    config: StairSightingConfig = field(default_factory=StairSightingConfig)
+    cells: dict[int, dict[tuple[int, int], list[float]]] = field(default_factory=dict)
+    visited: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+
+    def add(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
+            T_world_cam: NDArray[np.float64], floor_id: int, floor_z_m: float) -> int:
+        """Keep the stair points of one detection's (H, W) mask; returns how many counted."""
+        c = self.config
+        points, valid = backproject_depth(depth_m, K, T_world_cam, c.stride_px, c.max_depth_m)
+        sel = valid & mask[:: c.stride_px, :: c.stride_px]
+        pts = points[sel]
+        keep = (pts[:, 2] - floor_z_m >= c.min_rise_m) & (pts[:, 2] - floor_z_m <= c.max_rise_m)
+        pts = pts[keep]
+        rise = pts[:, 2] - floor_z_m
+        grid = self.cells.setdefault(floor_id, {})
+        for (i, j), z in zip(np.floor(pts[:, :2] / c.cell_m).astype(int).tolist(), rise.tolist(), strict=True):
+            cell = grid.setdefault((i, j), [0, z])
+            cell[0] += 1
+            cell[1] = max(cell[1], z)
+        return int(pts.shape[0])
+
+    def mark_visited(self, floor_id: int, xy_m: tuple[float, float]) -> None:
+        self.visited.setdefault(floor_id, []).append((float(xy_m[0]), float(xy_m[1])))
+
+    def goal(self, floor_id: int, avoid_xy_m: list[tuple[float, float]] | None = None) -> tuple[float, float] | None:
+        """World xy (m) of the cell whose highest stair point is lowest (nearest a foot), not near a visited
+        sighting or `avoid_xy_m`, at most `max_visits` a floor; None if none."""
+        c = self.config
+        if len(self.visited.get(floor_id, [])) >= c.max_visits:
+            return None
+        done = np.array(self.visited.get(floor_id, []) + list(avoid_xy_m or []), float).reshape(-1, 2)
+        best: tuple[float, tuple[float, float]] | None = None
+        for (i, j), (n, z) in self.cells.get(floor_id, {}).items():
+            if n < c.min_cell_points:
+                continue
+            xy = ((i + 0.5) * c.cell_m, (j + 0.5) * c.cell_m)
+            if done.size and np.hypot(done[:, 0] - xy[0], done[:, 1] - xy[1]).min() < c.visited_radius_m:
+                continue
+            if best is None or z < best[0]:
+                best = (z, xy)
+        return None if best is None else best[1]
+
+
+__all__ = ["StairSightingConfig", "StairSightings"]

@@ -1,0 +1,57 @@
+"""Stairs the detector saw: the foot of a flight is where its highest stair points are lowest."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from aerrnav.agent.stair_sightings import StairSightingConfig, StairSightings
+
+W, H, F = 160, 120, 80.0
+K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1]])
+# Camera 0.88 m up looking along world +x: camera x → −y, camera y → −z, camera z → +x.
+T_WORLD_CAM = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0.88], [0, 0, 0, 1]], float)
+
+
+def _side_face(wall_x_m: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Depth of a wall at x = wall_x_m and the mask of a flight's side face on it, whose top edge
+    rises from 0.2 m at y = −1 m to 1.2 m at y = +1 m (the foot at y = −1)."""
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    y = -(u - W / 2) / F * wall_x_m
+    z = 0.88 - (v - H / 2) / F * wall_x_m
+    depth = np.full((H, W), wall_x_m, np.float32)
+    mask = (np.abs(y) <= 1.0) & (z >= 0.0) & (z <= 0.2 + 0.5 * (y + 1.0))
+    return depth, mask
+
+
+def test_the_goal_is_the_foot_of_the_flight() -> None:
+    depth, mask = _side_face()
+    sightings = StairSightings(StairSightingConfig(stride_px=1))
+    assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=0.0) > 0
+    goal = sightings.goal(0)
+    assert goal is not None
+    assert goal[0] == pytest.approx(2.0, abs=0.25) and goal[1] == pytest.approx(-1.0, abs=0.3)
+
+
+def test_visited_and_avoided_places_are_skipped_and_visits_capped() -> None:
+    depth, mask = _side_face()
+    config = StairSightingConfig(stride_px=1, max_visits=2)
+    sightings = StairSightings(config)
+    sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    first = sightings.goal(0)
+    assert first is not None
+    assert sightings.goal(0, avoid_xy_m=[first]) != first
+    sightings.mark_visited(0, first)
+    second = sightings.goal(0)
+    assert second is not None and np.hypot(second[0] - first[0], second[1] - first[1]) >= config.visited_radius_m
+    sightings.mark_visited(0, second)
+    assert sightings.goal(0) is None  # max_visits reached
+    assert sightings.goal(1) is None  # another floor saw nothing
+
+
+def test_points_below_the_floor_or_on_it_do_not_count() -> None:
+    depth, mask = _side_face()
+    sightings = StairSightings(StairSightingConfig(stride_px=1))
+    assert sightings.add(mask, depth, K, T_WORLD_CAM, 0, floor_z_m=1.3) == 0  # all of the face is below this floor
+    assert sightings.goal(0) is None
+    flat = np.zeros((H, W), bool)
+    assert sightings.add(flat, depth, K, T_WORLD_CAM, 0, 0.0) == 0
