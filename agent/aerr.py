@@ -52,7 +52,7 @@ from aerrnav.mapping3d.mapper import Mapper
 from aerrnav.mapping3d.stairs import StairDetection
 from aerrnav.planning.follower import WaypointFollower
 from aerrnav.planning.frontiers import Frontier, explored_window, floor_frontiers
-from aerrnav.planning.information import fov_cells, information_gains
+from aerrnav.planning.information import fov_cells, fov_window, information_gains
 from aerrnav.planning.keypoints import KeypointGraph
 from aerrnav.planning.objective import (
     FrontierChoice,
@@ -77,7 +77,7 @@ from aerrnav.planning.recovery import (
     ompl_grid_path,
     recovery_kind,
 )
-from aerrnav.planning.value_map import frontier_semantic_scores, update_value_map
+from aerrnav.planning.value_map import frontier_semantic_scores, fuse_frame_in_place
 from numpy.typing import NDArray
 
 log = logging.getLogger(__name__)
@@ -340,20 +340,22 @@ class AerrAgent:
     def _perceive(self, ctx: _Step, new_doors: list) -> None:
         s, obs, layers = self.state, ctx.observation, ctx.layers
         if layers is not None:
-            visible = fov_cells(layers, ctx.xy, ctx.yaw, ctx.hfov, self.config.information.range_m)
+            visible, origin = fov_window(layers.obstacle, layers.frame, ctx.xy, ctx.yaw, ctx.hfov,
+                                         self.config.information.range_m)
             score = float(self.scorer.score(obs, s.target))
-            layers.value, layers.confidence = update_value_map(layers.value, layers.confidence, layers.frame, ctx.xy,
-                                                               ctx.yaw, ctx.hfov, score, visible, self.config.value_map)
-        for detection in self.detector.detect(obs, [s.target]):
+            fuse_frame_in_place(layers.value, layers.confidence, layers.frame, ctx.xy, ctx.yaw, ctx.hfov, score, visible,
+                                origin, self.config.value_map)
+        # One detector call for the target and, for S_rem's stair search, stairs.
+        stairs_wanted = self.config.use_reminiscing and layers is not None and s.floor_id is not None
+        for detection in self.detector.detect(obs, [s.target, "stairs"] if stairs_wanted else [s.target]):
             if detection.mask is None:
+                continue
+            if stairs_wanted and detection.category == "stairs" and s.target != "stairs":
+                self.stair_sightings.add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, s.floor_id, layers.z_m)  # type: ignore[arg-type, union-attr]
                 continue
             self.targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
                                        detection.score, s.step, s.floor_id)
         self.targets.observe(obs.depth_m, obs.K, obs.T_world_cam, s.step)
-        if self.config.use_reminiscing and layers is not None and s.floor_id is not None:
-            for detection in self.detector.detect(obs, ["stairs"]):
-                if detection.mask is not None:
-                    self.stair_sightings.add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, s.floor_id, layers.z_m)
         if s.floor_id is not None:
             self.keypoints.add_floor(s.floor_id)
             for door in new_doors:

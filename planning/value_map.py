@@ -84,27 +84,39 @@ def fuse_values(value_old: NDArray, confidence_old: NDArray, score: float | NDAr
     return value, confidence
 
 
+def fuse_frame_in_place(value: NDArray[np.float32], confidence: NDArray[np.float32], frame: GridFrame,
+                        camera_xy_m: NDArray[np.float64], yaw_rad: float, hfov_rad: float, score: float,
+                        visible_window: NDArray[np.bool_], origin_ij: tuple[int, int] = (0, 0),
+                        config: ValueMapConfig | None = None) -> int:
+    """Fuse one frame's `score` into the (value, confidence) layers in place; returns the cells updated.
+
+    `visible_window` holds the cells seen this frame in the grid window starting at cell
+    `origin_ij` (a `fov_window`, or a whole-grid mask with origin (0, 0)); cells in it but
+    outside the horizontal field of view get confidence 0 and keep their value. Only the
+    window is scanned: a 40 m grid is 640 000 cells, a 5 m view a few thousand.
+    """
+    config = config or ValueMapConfig()
+    i, j = np.nonzero(visible_window)
+    if i.size == 0:
+        return 0
+    i, j = i + int(origin_ij[0]), j + int(origin_ij[1])
+    theta = bearing_offsets(frame, i, j, camera_xy_m, yaw_rad)
+    c_new = cone_confidence(theta, hfov_rad, config.min_confidence)
+    v, c = fuse_values(value[i, j], confidence[i, j], score, c_new, config.confidence_fusion)
+    value[i, j] = v
+    confidence[i, j] = c
+    return int(i.size)
+
+
 def update_value_map(value: NDArray[np.float32], confidence: NDArray[np.float32], frame: GridFrame,
                      camera_xy_m: NDArray[np.float64], yaw_rad: float, hfov_rad: float, score: float,
                      visible_mask: NDArray[np.bool_],
                      config: ValueMapConfig | None = None) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """New (value, confidence) layers after fusing one frame's `score` over the cells in `visible_mask`.
-
-    `visible_mask` holds the cells seen this frame (e.g. the cone of a fresh `sweep_view`);
-    cells in it but outside the horizontal field of view get confidence 0 and are left as
-    they were. The inputs are not modified; only the mask's bounding box is computed.
-    """
-    config = config or ValueMapConfig()
+    """New (value, confidence) layers after fusing one frame's `score` over the cells in the
+    whole-grid `visible_mask` (`fuse_frame_in_place` on copies; the inputs are not modified)."""
     value_out = np.array(value, np.float32, copy=True)
     conf_out = np.array(confidence, np.float32, copy=True)
-    i, j = np.nonzero(visible_mask)
-    if i.size == 0:
-        return value_out, conf_out
-    theta = bearing_offsets(frame, i, j, camera_xy_m, yaw_rad)
-    c_new = cone_confidence(theta, hfov_rad, config.min_confidence)
-    v, c = fuse_values(value_out[i, j], conf_out[i, j], score, c_new, config.confidence_fusion)
-    value_out[i, j] = v
-    conf_out[i, j] = c
+    fuse_frame_in_place(value_out, conf_out, frame, camera_xy_m, yaw_rad, hfov_rad, score, visible_mask, (0, 0), config)
     return value_out, conf_out
 
 

@@ -114,3 +114,25 @@ def test_distance_score(d, expected):
 ])
 def test_frontier_value(s_sem, d, w_sem, w_dist, expected):
     assert float(frontier_value(s_sem, d, 10.0, w_sem, w_dist)) == pytest.approx(expected)
+
+
+def test_fusing_a_view_window_in_place_equals_fusing_the_whole_grid_mask():
+    from aerrnav.mapping3d.doors import DoorConfig
+    from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
+    from aerrnav.planning.information import fov_cells, fov_window
+    from aerrnav.planning.value_map import fuse_frame_in_place
+
+    layers = FloorLayers(0, 0.0, GridFrame((0.0, 0.0), 0.1, (120, 120)), LayerConfig(), DoorConfig())
+    layers.obstacle_counts[60:64, 80:90] = 10  # a box in view casts a shadow
+    camera, yaw, hfov = np.array([6.0, 6.0]), 0.3, math.radians(79.0)
+    rng = np.random.default_rng(0)
+    value = rng.random((120, 120)).astype(np.float32)
+    confidence = rng.random((120, 120)).astype(np.float32)
+    whole_v, whole_c = update_value_map(value, confidence, layers.frame, camera, yaw, hfov, 0.7,
+                                        fov_cells(layers, camera, yaw, hfov, 3.0))
+    window, origin = fov_window(layers.obstacle, layers.frame, camera, yaw, hfov, 3.0)
+    assert window.shape[0] < 120 and origin != (0, 0)
+    n = fuse_frame_in_place(value, confidence, layers.frame, camera, yaw, hfov, 0.7, window, origin)
+    assert n == int(window.sum()) > 0
+    np.testing.assert_array_equal(value, whole_v)
+    np.testing.assert_array_equal(confidence, whole_c)
