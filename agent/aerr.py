@@ -188,6 +188,7 @@ class AgentState:
     budget_reminisce: bool = False
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)
     explored_floors: set[int] = field(default_factory=set)
+    left_early: set[int] = field(default_factory=set)  # floors left on the floor budget, not exhausted
     reopened_floors: set[int] = field(default_factory=set)
     stairs_near_steps: int = 0
     bump_queue: list[Action] = field(default_factory=list)
@@ -501,7 +502,7 @@ class AerrAgent:
             return None, "stuck"
         if s.floor_id is not None:
             spent = s.floor_explore_steps[s.floor_id] = s.floor_explore_steps.get(s.floor_id, 0) + 1
-            if (0 < c.floor_budget_steps <= spent and s.floor_id not in s.explored_floors
+            if (0 < c.floor_budget_steps <= spent and s.floor_id not in s.explored_floors | s.left_early
                     and (self._stairs_to_try(ctx) or self._stair_sighting() is not None)):
                 s.budget_reminisce = True
                 return None, "floor_budget_spent"
@@ -859,7 +860,9 @@ class AerrAgent:
             return None, "new_frontiers"
         if not s.reminisce_started:
             s.reminisce_started = True
-            if s.floor_id is not None:
+            if s.floor_id is not None and s.budget_reminisce:
+                s.left_early.add(s.floor_id)  # to come back to once a floor is exhausted
+            elif s.floor_id is not None:
                 s.explored_floors.add(s.floor_id)
                 self.keypoints.mark_floor_explored(s.floor_id)
             s.reminisce_queue = self._reminisce_plan(ctx)
@@ -1014,14 +1017,19 @@ class AerrAgent:
         return np.array(xy) if near is None else near
 
     def _stairs_to_try(self, ctx: _Step) -> list[StairDetection]:
-        """Stairs leaving this floor toward a floor not explored yet (or unknown), nearest first."""
+        """Stairs leaving this floor toward a floor not explored yet (or unknown), nearest first.
+
+        A floor left on the floor budget counts only once this floor is exhausted (REMINISCE not
+        on the budget): the agent goes back to finish it, and never shuttles between two floors
+        on their budgets."""
         s = self.state
         if s.floor_id is None:
             return []
+        skip = s.explored_floors if s.mode is Mode.REMINISCE and not s.budget_reminisce else s.explored_floors | s.left_early
         out = []
         for stair in self.mapper.stairs_from(s.floor_id):
             other = stair.upper_floor_id if stair.lower_floor_id == s.floor_id else stair.lower_floor_id
-            if other in s.explored_floors:
+            if other in skip:
                 continue
             if any(math.dist(stair.center_xy_m, f) < 1.0 for f in s.failed_stairs):
                 continue
@@ -1081,9 +1089,15 @@ class AerrAgent:
             s.climb_bumps += 1
         d = np.linalg.norm(line - ctx.xy, axis=1)
         k = int(np.argmin(d))
-        aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 else line[k]
+        passed = k + 1 < len(line) and float(np.dot(ctx.xy - line[k], line[k + 1] - line[k])) > 0
+        aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 or passed else line[k]  # never aim back at a passed point
         if arrived and math.dist(ctx.xy, line[-1]) > 0.4:
             aim = line[-1]
+        elif not arrived and k == len(line) - 1 and d[k] < 0.35 and len(line) >= 2:
+            # At the line's end but not on the new floor (the treads were mapped only part way
+            # up): walk on in the flight's direction instead of turning back to the end point.
+            ahead = line[-1] - line[-2]
+            aim = ctx.xy + ahead / max(float(np.linalg.norm(ahead)), 1e-9)
         along = line[min(k + 1, len(line) - 1)] - line[max(k - 1, 0)]
         along = along / max(float(np.linalg.norm(along)), 1e-9)
         offset = _CLIMB_OFFSETS_M[s.climb_bumps % len(_CLIMB_OFFSETS_M)]

@@ -157,6 +157,22 @@ def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
     assert [kind for kind, _ in s.reminisce_queue] == ["stairs"]  # the search is over: go and climb
 
 
+def test_a_floor_left_on_its_budget_is_finished_once_another_is_exhausted(world) -> None:
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    agent.mapper.stairs = [_stair_at(ctx.xy + np.array([2.0, 0.0]), s.floor_id, 7)]
+    s.left_early = {7}
+    s.mode, s.budget_reminisce = Mode.EXPLORE, False
+    assert agent._stairs_to_try(ctx) == []  # the budget never sends the agent back
+    s.mode, s.budget_reminisce = Mode.REMINISCE, True
+    assert agent._stairs_to_try(ctx) == []
+    s.budget_reminisce = False  # this floor is exhausted: go back and finish floor 7
+    assert agent._stairs_to_try(ctx) == agent.mapper.stairs
+    s.explored_floors.add(7)
+    assert agent._stairs_to_try(ctx) == []
+
+
 def test_recover_far_uses_waypoints_then_returns(world) -> None:
     agent, obs = _agent(world)
     obs = _warm(agent, world[1], obs, 14)
@@ -286,6 +302,24 @@ def test_climb_arrives_or_fails(world) -> None:
     agent.mapper.stairs = [s.climb]
     assert agent._climb(ctx) == (None, "climb_failed")
     _covers(Mode.CLIMB, "climb_failed")
+
+
+def test_a_climb_never_aims_back_at_a_tread_it_has_passed(world) -> None:
+    import dataclasses
+
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    x0, y0 = float(ctx.xy[0]), float(ctx.xy[1])
+    # Treads 0.4 m to the side: the passed one (0.41 m away) is nearer than the next (0.64 m).
+    treads = np.array([[x0 - 0.1, y0 + 0.4, 0.2], [x0 + 0.5, y0 + 0.4, 0.4]])
+    box = _stair_at(ctx.xy, s.floor_id, None)
+    s.climb = StairDetection(s.floor_id, None, box.footprint_xy_m, box.cells_ij, (x0 - 0.6, y0 + 0.4, 0.0), None,
+                             0.0, 0.0, 0.2, 0.6, 2, (0.2, 0.4), 0.9, treads)
+    s.climb_from_floor, s.climb_steps, s.climb_pitch = s.floor_id, 5, 0
+    agent.mapper.stairs = [s.climb]
+    facing_next = dataclasses.replace(ctx, yaw=math.atan2(0.4, 0.5))
+    assert agent._climb(facing_next) == (Action.MOVE_FORWARD, None)
 
 
 def test_a_hole_in_the_floor_is_inspected_and_the_stairs_down_found() -> None:
