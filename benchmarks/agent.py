@@ -177,6 +177,15 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
         print(f"{run:17s} SR {s['sr']:.3f} SPL {s['spl']:.3f} inter-floor SR {_fmt(s['inter_floor_sr'])} "
               f"intra-floor SR {_fmt(s['intra_floor_sr'])} ({s['episodes']} episodes); failures: {dict(causes)}")
     main_rows = by_run.get("aerr", [])
+    ratios = {}
+    for base in ("nearest_frontier", "greedy_value"):  # the full agent against each baseline of the same run
+        if "aerr" in summaries and base in summaries and summaries[base]["sr"] > 0:
+            ratios[f"sr_ratio_to_{base}"] = summaries["aerr"]["sr"] / summaries[base]["sr"]
+            inter_base = summaries[base]["inter_floor_sr"]
+            if inter_base and summaries["aerr"]["inter_floor_sr"] is not None:
+                ratios[f"inter_floor_sr_ratio_to_{base}"] = summaries["aerr"]["inter_floor_sr"] / inter_base
+    for name, value in ratios.items():
+        print(f"{name}: {value:.2f}")
     figures = {
         "episodes": summaries.get("aerr", {}).get("episodes", 0),
         "inter_floor_share": (summaries["aerr"]["inter_floor_episodes"] / max(1, summaries["aerr"]["episodes"]))
@@ -190,6 +199,7 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
         "greedy_value_inter_floor_sr": summaries.get("greedy_value", {}).get("inter_floor_sr"),
         "agent_step_ms": statistics.median([r["agent_step_ms"] for r in main_rows]) if main_rows else None,
         "agent_errors": sum(r["errors"] for r in results),
+        **ratios,
         "image_px": _image_px(results) or ([args.width, args.height] if t0 is not None else None),
         "wall_s": round(time.time() - t0, 1) if t0 is not None else None,
     }
