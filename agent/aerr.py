@@ -16,7 +16,11 @@ floor, `FloorLayers.drops`), DONE.
 
 Beyond the paper: a floor is left for known stairs to an unexplored floor after
 `floor_budget_steps` of exploration (the paper waits for the frontiers to run out), and
-a frontier choice and its path are kept `replan_every_steps` steps.
+finished later, once another floor is exhausted; stairs the detector saw but the geometry
+did not map are looked at from their foot in S_rem's stage 2 (`stair_sightings.py`); an
+exhausted floor reopens its dropped frontiers once before STOP; I(f) carries a travel
+cost (`ObjectiveConfig.information_travel_scale_m`); a frontier choice and its path are
+kept `replan_every_steps` steps.
 """
 
 from __future__ import annotations
