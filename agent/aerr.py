@@ -892,16 +892,11 @@ class AerrAgent:
                 if (math.dist(ctx.xy, entry) <= 0.4 or (near and self._on_stairs(ctx))
                         or s.stairs_near_steps > self.config.stairs_near_max_steps
                         or (near and s.reminisce_visit_steps > self.config.stairs_visit_max_steps)):
-                    s.stairs_near_steps = s.reminisce_visit_steps = 0
-                    s.reminisce_queue.pop(0)
-                    s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
-                    return None, "stairs_reached"
+                    return self._stairs_reached(stair)
                 action = self._move_to(ctx, entry)
                 s.reminisce_visit_steps += 1
                 if action is None and math.dist(ctx.xy, entry) <= 0.8:  # as near as the map allows
-                    s.reminisce_queue.pop(0)
-                    s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
-                    return None, "stairs_reached"
+                    return self._stairs_reached(stair)
                 if action is None or s.reminisce_visit_steps > self.config.stairs_visit_max_steps:  # no way there: try other stairs
                     s.reminisce_queue.pop(0)
                     s.reminisce_visit_steps = 0
@@ -968,6 +963,14 @@ class AerrAgent:
             return True
         s.explored_floors.add(s.floor_id)
         return False
+
+    def _stairs_reached(self, stair: StairDetection) -> tuple[None, str]:
+        """Leave the queue's staircase visit for CLIMB, its counters cleared for the next visit."""
+        s = self.state
+        s.stairs_near_steps = s.reminisce_visit_steps = 0
+        s.reminisce_queue.pop(0)
+        s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
+        return None, "stairs_reached"
 
     def _reminisce_plan(self, ctx: _Step) -> list[tuple[str, tuple[float, float]]]:
         s, c = self.state, self.config

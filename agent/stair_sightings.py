@@ -53,17 +53,24 @@ class StairSightings:
         """Keep the stair points of one detection's (H, W) mask; returns how many counted."""
         c = self.config
         points, valid = backproject_depth(depth_m, K, T_world_cam, c.stride_px, c.max_depth_m)
-        sel = valid & mask[:: c.stride_px, :: c.stride_px]
-        pts = points[sel]
-        keep = (pts[:, 2] - floor_z_m >= c.min_rise_m) & (pts[:, 2] - floor_z_m <= c.max_rise_m)
-        pts = pts[keep]
+        pts = points[valid & mask[:: c.stride_px, :: c.stride_px]]
         rise = pts[:, 2] - floor_z_m
+        keep = (rise >= c.min_rise_m) & (rise <= c.max_rise_m)
+        pts, rise = pts[keep], rise[keep]
+        if rise.size == 0:
+            return 0
+        # Bin on the grid with numpy (a detection holds thousands of points, its cells a few dozen).
+        cells, inverse = np.unique(np.floor(pts[:, :2] / c.cell_m).astype(int), axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        counts = np.bincount(inverse, minlength=len(cells))
+        top = np.full(len(cells), -np.inf)
+        np.maximum.at(top, inverse, rise)
         grid = self.cells.setdefault(floor_id, {})
-        for (i, j), z in zip(np.floor(pts[:, :2] / c.cell_m).astype(int).tolist(), rise.tolist(), strict=True):
+        for (i, j), n, z in zip(cells.tolist(), counts.tolist(), top.tolist(), strict=True):
             cell = grid.setdefault((i, j), [0, z])
-            cell[0] += 1
+            cell[0] += n
             cell[1] = max(cell[1], z)
-        return int(pts.shape[0])
+        return int(rise.size)
 
     def mark_visited(self, floor_id: int, xy_m: tuple[float, float]) -> None:
         self.visited.setdefault(floor_id, []).append((float(xy_m[0]), float(xy_m[1])))
@@ -75,16 +82,20 @@ class StairSightings:
         if len(self.visited.get(floor_id, [])) >= c.max_visits:
             return None
         done = np.array(self.visited.get(floor_id, []) + list(avoid_xy_m or []), float).reshape(-1, 2)
-        best: tuple[float, tuple[float, float]] | None = None
-        for (i, j), (n, z) in self.cells.get(floor_id, {}).items():
-            if n < c.min_cell_points:
-                continue
-            xy = ((i + 0.5) * c.cell_m, (j + 0.5) * c.cell_m)
-            if done.size and np.hypot(done[:, 0] - xy[0], done[:, 1] - xy[1]).min() < c.visited_radius_m:
-                continue
-            if best is None or z < best[0]:
-                best = (z, xy)
-        return None if best is None else best[1]
+        grid = self.cells.get(floor_id, {})
+        if not grid:
+            return None
+        ij = np.array(list(grid.keys()), float)
+        n, top = np.array(list(grid.values()), float).T
+        xy = (ij + 0.5) * c.cell_m
+        ok = n >= c.min_cell_points
+        if done.size:
+            near = np.hypot(xy[:, None, 0] - done[None, :, 0], xy[:, None, 1] - done[None, :, 1]).min(axis=1)
+            ok &= near >= c.visited_radius_m
+        if not ok.any():
+            return None
+        k = int(np.flatnonzero(ok)[np.argmin(top[ok])])  # ties: the cell seen first
+        return float(xy[k, 0]), float(xy[k, 1])
 
 
 __all__ = ["StairSightingConfig", "StairSightings"]
