@@ -17,7 +17,8 @@ floor, `FloorLayers.drops`), DONE.
 Beyond the paper: a floor is left for known stairs to an unexplored floor after
 `floor_budget_steps` of exploration (the paper waits for the frontiers to run out), and
 finished later, once another floor is exhausted; stairs the detector saw but the geometry
-did not map are looked at from their foot in S_rem's stage 2 (`stair_sightings.py`); an
+did not map are looked at from their foot (level) or head (tilted down) in S_rem's stage 2
+(`stair_sightings.py`); an
 exhausted floor reopens its dropped frontiers once before STOP; I(f) carries a travel
 cost (`ObjectiveConfig.information_travel_scale_m`); a frontier choice and its path are
 kept `replan_every_steps` steps.
@@ -47,7 +48,7 @@ from aerrnav.agent.perception import (
     Situation,
     split_by_doorframes,
 )
-from aerrnav.agent.stair_sightings import StairSightings
+from aerrnav.agent.stair_sightings import Sighting, StairSightings
 from aerrnav.agent.targets import TargetCandidate, TargetMemory
 from aerrnav.datasets.env import Action, AgentBody, Observation
 from aerrnav.datasets.episode import Episode
@@ -182,6 +183,8 @@ class AgentState:
     climb_pitch: int = 0
     climb_bumps: int = 0
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
+    look_queue: list[Action] = field(default_factory=list)  # a tilted look at a flight's head (S_rem)
+    sighting_down: bool = False  # the stair sighting being visited is a flight's head (going down)
     inspect_xy: tuple[float, float] | None = None
     inspect_queue: list[Action] = field(default_factory=list)
     inspect_steps: int = 0
@@ -545,6 +548,15 @@ class AerrAgent:
             return Action.TURN_LEFT, None
         return action, None
 
+    def _tilted_look(self, ctx: _Step, toward_xy: tuple[float, float]) -> list[Action]:
+        """Turn to face `toward_xy`, LOOK_DOWN, sweep one turn either side, LOOK_UP."""
+        bearing = math.atan2(toward_xy[1] - ctx.xy[1], toward_xy[0] - ctx.xy[0]) - ctx.yaw
+        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        turns = round(abs(bearing) / math.radians(self.body.turn_angle_deg))
+        turn = Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT
+        sweep = [Action.TURN_LEFT, Action.TURN_RIGHT, Action.TURN_RIGHT, Action.TURN_LEFT]
+        return [turn] * turns + [Action.LOOK_DOWN, *sweep, Action.LOOK_UP]
+
     def _choose(self, ctx: _Step, frontiers: list[Frontier]) -> FrontierChoice | None:
         """Fast thinking (argmax J), the baselines' rules, or slow thinking at a doorframe."""
         s, c, layers = self.state, self.config, ctx.layers
@@ -858,6 +870,8 @@ class AerrAgent:
 
     def _reminisce(self, ctx: _Step) -> tuple[Action | None, str | None]:
         s = self.state
+        if s.look_queue:  # a tilted look at a flight's head: finished first, the camera ends level
+            return s.look_queue.pop(0), None
         if (event := self._target_event()) is not None:
             return None, event
         if not s.budget_reminisce and self._frontiers(ctx):
@@ -912,7 +926,7 @@ class AerrAgent:
             s.reminisce_visit_steps += 1
             if kind == "stair_sighting":  # near enough to look: the flight is no place to stand
                 if (latest := self._stair_sighting()) is not None:  # the foot seen better on the way
-                    xy = latest
+                    xy, s.sighting_down = latest.xy_m, latest.going_down
                     s.reminisce_queue[0] = (kind, xy)
                 action = None if math.dist(ctx.xy, xy) <= 1.2 else self._move_to(ctx, self._reachable_near(ctx, xy))
             else:
@@ -926,7 +940,9 @@ class AerrAgent:
                         self.targets.reject(candidate)
                 if kind == "stair_sighting" and s.floor_id is not None:
                     self.stair_sightings.mark_visited(s.floor_id, xy)
-                if kind in ("keypoint", *_STAIR_SEARCH):
+                if kind == "stair_sighting" and s.sighting_down:  # a head: look down at it
+                    s.look_queue = self._tilted_look(ctx, xy)
+                elif kind in ("keypoint", *_STAIR_SEARCH):
                     s.reminisce_queue.insert(0, ("look", xy))
                     s.spin_left = 12
                 continue
@@ -991,7 +1007,8 @@ class AerrAgent:
         for stair in stairs[:1]:
             plan.append(("stairs", tuple(float(v) for v in stair.center_xy_m)))
         if not stairs and (sighting := self._stair_sighting()) is not None:
-            plan.append(("stair_sighting", sighting))
+            plan.append(("stair_sighting", sighting.xy_m))
+            self.state.sighting_down = sighting.going_down
         if c.use_reminiscing and c.use_reasoner and not stairs and s.floor_id is not None:
             from aerrnav.agent.perception import keypoint_summaries
 
@@ -1003,8 +1020,8 @@ class AerrAgent:
                     plan.append(("stair_keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
         return plan
 
-    def _stair_sighting(self) -> tuple[float, float] | None:
-        """Where stairs were detected on this floor but no staircase is mapped or was tried (xy m)."""
+    def _stair_sighting(self) -> Sighting | None:
+        """Where stairs were detected on this floor but no staircase is mapped or was tried."""
         s = self.state
         if not self.config.use_reminiscing or s.floor_id is None:
             return None

@@ -4,13 +4,15 @@ mapping3d finds a flight from its treads, which a level camera sees only from ne
 or its head. A flight glimpsed through a stair bay's door, side on and mostly above the
 camera, is no staircase to the geometry, but the detector reports "stairs" there. Each
 such detection's pixels are back-projected (world m) and kept per floor on a coarse grid,
-with the highest stair point seen in each cell. A flight going up from the floor is low
-only near its foot (its side face reaches the floor everywhere, so the lowest point says
-nothing; the highest one is the tread there). The cell whose highest point is lowest is
-therefore nearest the foot: the agent goes there once the floor budget is spent
-(`AerrAgent._reminisce_plan`), so that the geometric detector sees the treads from the
-place it needs. Points below the floor (a flight going down) are left to the floor's
-holes (`FloorLayers.drops`).
+apart for points above the floor (a flight going up) and below it (going down), with the
+highest stair point seen in each cell. A flight's side face reaches the floor below it
+everywhere, so the lowest point says nothing; the highest one is the tread there. The
+flight's end on this floor (the foot of one going up, the head of one going down) is
+therefore the cell whose highest point is nearest the floor's level: the agent goes
+there once the floor budget is spent (`AerrAgent._reminisce_plan`) and looks, level at a
+foot, tilted down at a head (a level camera sees the floor only from 1.4 m out, and the
+treads below a head not at all), so that the geometric detector sees the treads from the
+place it needs.
 """
 
 from __future__ import annotations
@@ -28,10 +30,10 @@ class StairSightingConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    min_rise_m: float = Field(default=0.05, ge=0, description="Points this far above the floor or more count (m): "
-                              "not the floor in front of the first tread.")
-    max_rise_m: float = Field(default=3.5, gt=0, description="Points this far above the floor or less count (m): "
-                              "one storey (mapping3d's max_storey_m).")
+    min_rise_m: float = Field(default=0.05, ge=0, description="Points this far above or below the floor or more "
+                              "count (m): not the floor in front of the first tread.")
+    max_rise_m: float = Field(default=3.5, gt=0, description="Points this far above or below the floor or less count "
+                              "(m): one storey (mapping3d's max_storey_m).")
     cell_m: float = Field(default=0.25, gt=0, description="Grid cell the points are kept on (m).")
     max_depth_m: float = Field(default=5.0, gt=0, description="Stair pixels farther than this are ignored (m).")
     stride_px: int = Field(default=2, ge=1, description="Pixel stride of the back-projection.")
@@ -40,12 +42,21 @@ class StairSightingConfig(BaseModel):
     max_visits: int = Field(default=2, ge=0, description="Sightings visited per floor at most (each costs a walk and a look).")
 
 
+@dataclass(frozen=True)
+class Sighting:
+    """Where to look for a flight: the cell's centre (world xy, m) and whether it goes down."""
+
+    xy_m: tuple[float, float]
+    going_down: bool
+
+
 @dataclass
 class StairSightings:
-    """Per floor: grid cell (i, j) of `cell_m` -> [point count, highest stair point above the floor (m)]."""
+    """Per floor: (i, j, direction) -> [point count, highest stair point relative to the floor (m)], with
+    (i, j) the grid cell of `cell_m` and direction +1 for points above the floor, −1 below it."""
 
     config: StairSightingConfig = field(default_factory=StairSightingConfig)
-    cells: dict[int, dict[tuple[int, int], list[float]]] = field(default_factory=dict)
+    cells: dict[int, dict[tuple[int, int, int], list[float]]] = field(default_factory=dict)
     visited: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
 
     def add(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
@@ -55,19 +66,20 @@ class StairSightings:
         points, valid = backproject_depth(depth_m, K, T_world_cam, c.stride_px, c.max_depth_m)
         pts = points[valid & mask[:: c.stride_px, :: c.stride_px]]
         rise = pts[:, 2] - floor_z_m
-        keep = (rise >= c.min_rise_m) & (rise <= c.max_rise_m)
+        keep = (np.abs(rise) >= c.min_rise_m) & (np.abs(rise) <= c.max_rise_m)
         pts, rise = pts[keep], rise[keep]
         if rise.size == 0:
             return 0
         # Bin on the grid with numpy (a detection holds thousands of points, its cells a few dozen).
-        cells, inverse = np.unique(np.floor(pts[:, :2] / c.cell_m).astype(int), axis=0, return_inverse=True)
+        keys = np.column_stack([np.floor(pts[:, :2] / c.cell_m).astype(int), np.where(rise > 0, 1, -1)])
+        cells, inverse = np.unique(keys, axis=0, return_inverse=True)
         inverse = inverse.ravel()
         counts = np.bincount(inverse, minlength=len(cells))
         top = np.full(len(cells), -np.inf)
         np.maximum.at(top, inverse, rise)
         grid = self.cells.setdefault(floor_id, {})
-        for (i, j), n, z in zip(cells.tolist(), counts.tolist(), top.tolist(), strict=True):
-            cell = grid.setdefault((i, j), [0, z])
+        for (i, j, direction), n, z in zip(cells.tolist(), counts.tolist(), top.tolist(), strict=True):
+            cell = grid.setdefault((i, j, direction), [0, z])
             cell[0] += n
             cell[1] = max(cell[1], z)
         return int(rise.size)
@@ -75,9 +87,9 @@ class StairSightings:
     def mark_visited(self, floor_id: int, xy_m: tuple[float, float]) -> None:
         self.visited.setdefault(floor_id, []).append((float(xy_m[0]), float(xy_m[1])))
 
-    def goal(self, floor_id: int, avoid_xy_m: list[tuple[float, float]] | None = None) -> tuple[float, float] | None:
-        """World xy (m) of the cell whose highest stair point is lowest (nearest a foot), not near a visited
-        sighting or `avoid_xy_m`, at most `max_visits` a floor; None if none."""
+    def goal(self, floor_id: int, avoid_xy_m: list[tuple[float, float]] | None = None) -> Sighting | None:
+        """The cell whose highest stair point is nearest the floor's level (a foot or a head), not near a
+        visited sighting or `avoid_xy_m`, at most `max_visits` a floor; None if none."""
         c = self.config
         if len(self.visited.get(floor_id, [])) >= c.max_visits:
             return None
@@ -85,17 +97,17 @@ class StairSightings:
         grid = self.cells.get(floor_id, {})
         if not grid:
             return None
-        ij = np.array(list(grid.keys()), float)
-        n, top = np.array(list(grid.values()), float).T
-        xy = (ij + 0.5) * c.cell_m
+        key = np.array(list(grid.keys()), float).reshape(-1, 3)
+        n, top = np.array(list(grid.values()), float).reshape(-1, 2).T
+        xy = (key[:, :2] + 0.5) * c.cell_m
         ok = n >= c.min_cell_points
         if done.size:
             near = np.hypot(xy[:, None, 0] - done[None, :, 0], xy[:, None, 1] - done[None, :, 1]).min(axis=1)
             ok &= near >= c.visited_radius_m
         if not ok.any():
             return None
-        k = int(np.flatnonzero(ok)[np.argmin(top[ok])])  # ties: the cell seen first
-        return float(xy[k, 0]), float(xy[k, 1])
+        k = int(np.flatnonzero(ok)[np.argmin(np.abs(top[ok]))])  # ties: the cell seen first
+        return Sighting((float(xy[k, 0]), float(xy[k, 1])), bool(key[k, 2] < 0))
 
 
-__all__ = ["StairSightingConfig", "StairSightings"]
+__all__ = ["Sighting", "StairSightingConfig", "StairSightings"]

@@ -144,7 +144,7 @@ def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
     assert agent._explore(ctx)[1] != "floor_budget_spent"
     seen = (float(ctx.xy[0]) + 3.0, float(ctx.xy[1]))
     cell = agent.stair_sightings.config.cell_m
-    agent.stair_sightings.cells[s.floor_id] = {(int(seen[0] // cell), int(seen[1] // cell)): [10, 0.3]}
+    agent.stair_sightings.cells[s.floor_id] = {(int(seen[0] // cell), int(seen[1] // cell), 1): [10, 0.3]}
     assert agent._explore(ctx) == (None, "floor_budget_spent")  # detected stairs are worth a look
     agent._enter(Mode.REMINISCE, ctx)
     s.mode = Mode.REMINISCE
@@ -155,6 +155,26 @@ def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
     action, event = agent._reminisce(ctx)
     assert event is None and action is not None
     assert [kind for kind, _ in s.reminisce_queue] == ["stairs"]  # the search is over: go and climb
+
+
+def test_the_head_of_a_flight_going_down_is_looked_at_tilted(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    agent.mapper.stairs = []
+    head = (float(ctx.xy[0]) + 0.5, float(ctx.xy[1]))  # within reach: the visit ends here
+    cell = agent.stair_sightings.config.cell_m
+    agent.stair_sightings.cells[s.floor_id] = {(int(head[0] // cell), int(head[1] // cell), -1): [10, -0.15]}
+    s.mode, s.budget_reminisce = Mode.REMINISCE, True
+    s.reminisce_started = False
+    agent._reminisce(ctx)
+    assert s.sighting_down and all(kind != "stair_sighting" for kind, _ in s.reminisce_queue)  # visited
+    assert Action.LOOK_DOWN in s.look_queue and s.look_queue[-1] is Action.LOOK_UP
+    assert s.look_queue.index(Action.LOOK_UP) - s.look_queue.index(Action.LOOK_DOWN) == 5  # a sweep either side
+    queued = list(s.look_queue)
+    assert [agent._reminisce(ctx) for _ in queued] == [(a, None) for a in queued]  # before anything else
+    assert s.look_queue == []
 
 
 def test_a_floor_left_on_its_budget_is_finished_once_another_is_exhausted(world) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from aerrnav.agent.stair_sightings import StairSightingConfig, StairSightings
@@ -28,8 +30,17 @@ def test_the_goal_is_the_foot_of_the_flight() -> None:
     sightings = StairSightings(StairSightingConfig(stride_px=1))
     assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=0.0) > 0
     goal = sightings.goal(0)
-    assert goal is not None
-    assert goal[0] == pytest.approx(2.0, abs=0.25) and goal[1] == pytest.approx(-1.0, abs=0.3)
+    assert goal is not None and not goal.going_down
+    assert goal.xy_m[0] == pytest.approx(2.0, abs=0.25) and goal.xy_m[1] == pytest.approx(-1.0, abs=0.3)
+
+
+def test_the_goal_below_the_floor_is_the_head_of_the_flight() -> None:
+    depth, mask = _side_face()
+    sightings = StairSightings(StairSightingConfig(stride_px=1))
+    assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=1.3) > 0  # the face is below this floor
+    goal = sightings.goal(0)
+    assert goal is not None and goal.going_down
+    assert goal.xy_m[1] == pytest.approx(1.0, abs=0.3)  # the highest treads: the head
 
 
 def test_visited_and_avoided_places_are_skipped_and_visits_capped() -> None:
@@ -39,19 +50,19 @@ def test_visited_and_avoided_places_are_skipped_and_visits_capped() -> None:
     sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
     first = sightings.goal(0)
     assert first is not None
-    assert sightings.goal(0, avoid_xy_m=[first]) != first
-    sightings.mark_visited(0, first)
+    assert sightings.goal(0, avoid_xy_m=[first.xy_m]) != first
+    sightings.mark_visited(0, first.xy_m)
     second = sightings.goal(0)
-    assert second is not None and np.hypot(second[0] - first[0], second[1] - first[1]) >= config.visited_radius_m
-    sightings.mark_visited(0, second)
+    assert second is not None and math.dist(second.xy_m, first.xy_m) >= config.visited_radius_m
+    sightings.mark_visited(0, second.xy_m)
     assert sightings.goal(0) is None  # max_visits reached
     assert sightings.goal(1) is None  # another floor saw nothing
 
 
-def test_points_below_the_floor_or_on_it_do_not_count() -> None:
+def test_points_on_the_floor_or_a_storey_away_do_not_count() -> None:
     depth, mask = _side_face()
     sightings = StairSightings(StairSightingConfig(stride_px=1))
-    assert sightings.add(mask, depth, K, T_WORLD_CAM, 0, floor_z_m=1.3) == 0  # all of the face is below this floor
+    assert sightings.add(mask, depth, K, T_WORLD_CAM, 0, floor_z_m=5.0) == 0  # more than a storey above the face
     assert sightings.goal(0) is None
     flat = np.zeros((H, W), bool)
     assert sightings.add(flat, depth, K, T_WORLD_CAM, 0, 0.0) == 0
