@@ -379,7 +379,8 @@ class AerrAgent:
         layers = ctx.layers
         if layers is None:
             return None
-        traversable = traversable_mask(layers, allow_unknown=allow_unknown)
+        stairs = self._may_take_stairs()
+        traversable = traversable_mask(layers, allow_unknown=allow_unknown, stairs=stairs)
         path = self._cached_path(ctx, traversable, goal_xy, allow_unknown)
         if path is None:
             path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
@@ -397,8 +398,8 @@ class AerrAgent:
             # a bump). Turning on the spot would not help: the follower's headings do not depend
             # on the yaw.
             margin = self.follower.config.clearance_margin_m + layers.frame.cell_m
-            wide = shortest_path(traversable_mask(layers, allow_unknown, margin_m=margin), layers.frame, ctx.xy, goal_xy,
-                                 snap_m=0.6)
+            wide = shortest_path(traversable_mask(layers, allow_unknown, margin_m=margin, stairs=stairs), layers.frame,
+                                 ctx.xy, goal_xy, snap_m=0.6)
             if wide is not None:
                 self.state.path_cache = _PathCache(wide, (float(goal_xy[0]), float(goal_xy[1])), allow_unknown, self.state.step)
                 decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, wide)
@@ -412,6 +413,11 @@ class AerrAgent:
                 queue.clear()  # RECOVER watches its own progress: one turn at a time
             return first
         return decision.action
+
+    def _may_take_stairs(self) -> bool:
+        """Paths cross a flight's cells only on the way to a staircase (S_rem) or up it (CLIMB): a
+        path along a flight from its foot climbs it, in the simulator as in a house."""
+        return self.state.mode in (Mode.REMINISCE, Mode.CLIMB)
 
     def _cached_path(self, ctx: _Step, traversable: NDArray[np.bool_], goal_xy: NDArray[np.float64],
                      allow_unknown: bool) -> NDArray[np.float64] | None:
@@ -564,7 +570,7 @@ class AerrAgent:
         xy = np.array([f.xy_m for f in frontiers])
         # Frontier targets are explored free cells: rank them by geodesics on the known map
         # (a window the size of the explored area, not the whole grid).
-        traversable = traversable_mask(layers, allow_unknown=False)
+        traversable = traversable_mask(layers, allow_unknown=False, stairs=False)
         start = nearest_traversable(traversable, layers.frame, ctx.xy, 0.6)
         field_ = distance_field(traversable, layers.frame, start if start is not None else ctx.xy, c.search_radius_m)
         i, j, inside = layers.frame.ij_from_xy(xy)

@@ -60,7 +60,8 @@ class DistanceField(NamedTuple):
     source_ij: tuple[int, int]
 
 
-def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float = 0.0) -> NDArray[np.bool_]:
+def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float = 0.0,
+                     stairs: bool = True) -> NDArray[np.bool_]:
     """Cells the agent's centre may occupy, [i, j].
 
     allow_unknown=False: the explored, non-inflated cells and stairs (`layers.navigable`),
@@ -69,6 +70,8 @@ def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float =
     exploration, where the goal itself lies on the edge of the unknown.
     margin_m: extra clearance (m) beyond the layer's inflation radius; > 0 replaces the
     layer's inflation by "centre distance to the nearest obstacle cell > inflation + margin".
+    stairs=False: a flight's cells count as free only where nothing blocks them, not as a way
+    through (paths on the floor itself: one along a flight climbs it).
     """
     if margin_m > 0:
         obstacle = layers.obstacle | layers.drops
@@ -81,6 +84,8 @@ def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float =
     else:
         blocked = layers.inflated
     free_cells = ~blocked if allow_unknown else layers.explored & ~blocked
+    if not stairs:
+        return free_cells & ~layers.stairs
     return free_cells | layers.stairs
 
 

@@ -491,3 +491,10 @@ def test_same_seed_same_trajectory(world) -> None:
         runs.append(actions)
     assert runs[0] == runs[1]
     assert all(r.compute_ms > 0 for r in agent.state.records)
+
+
+def test_paths_cross_a_flight_only_on_the_way_to_or_up_a_staircase(world) -> None:
+    agent, _ = _agent(world)
+    for mode in Mode:
+        agent.state.mode = mode
+        assert agent._may_take_stairs() == (mode in (Mode.REMINISCE, Mode.CLIMB)), mode

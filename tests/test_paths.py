@@ -193,6 +193,17 @@ def test_traversable_mask_unknown_and_margin():
     assert traversable_mask(layers, allow_unknown=False)[0, 99]
 
 
+def test_a_flight_is_no_way_through_when_stairs_are_off():
+    layers = make_layers(100)
+    layers.explored[:] = True
+    layers.stairs[40:60, :] = True  # a flight across the floor: the only way from row 30 to row 70
+    start, goal = np.array([30.5, 50.5]) * CELL, np.array([70.5, 50.5]) * CELL
+    assert shortest_path(traversable_mask(layers, allow_unknown=False), layers.frame, start, goal) is not None
+    off = traversable_mask(layers, allow_unknown=False, stairs=False)
+    assert not off[40:60].any() and off[:40].all()
+    assert shortest_path(off, layers.frame, start, goal) is None
+
+
 def test_path_length():
     assert path_length_m(np.zeros((0, 2))) == 0.0
     assert path_length_m(np.array([[0.0, 0.0]])) == 0.0
