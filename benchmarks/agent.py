@@ -83,6 +83,28 @@ def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
     return rows
 
 
+def timing_pass(house_seed: int, episodes: list, presets: list[str], width: int, height: int) -> dict[str, float]:
+    """Median agent compute per step (ms, all steps of `episodes`) of each preset, run in this
+    process once the workers are done: the run's own figure is measured while the workers share
+    the cores with each other's multi-threaded rendering."""
+    from aerrnav.agent.evaluation import run_episode
+    from aerrnav.agent.factory import make_aerr_agent
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+    from aerrnav.datasets.simulator import EmbeddedSim
+
+    scene = generate_house(house_seed, HouseConfig(n_floors=(2, 3)))
+    sim = EmbeddedSim(scene, _sim_config(width, height))
+    medians = {}
+    for preset in presets:
+        compute: list[float] = []
+        for episode in episodes:
+            agent = make_aerr_agent(scene, preset, False, house_seed)
+            run_episode(sim, agent, episode, 0.1)
+            compute += [r.compute_ms for r in agent.state.records]
+        medians[preset] = statistics.median(compute)
+    return medians
+
+
 BUDGET_STEPS = 500  # the ObjectNav step budget (AerrConfig.K_max)
 
 
@@ -121,6 +143,8 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=120, help="Image height (px).")
     parser.add_argument("--runs", default=",".join(RUNS), help="Comma-separated runs: " + ", ".join(RUNS))
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
+    parser.add_argument("--timing-episodes", type=int, default=2,
+                        help="Episodes of the first house re-run alone after the runs, for agent_step_ms (0: none).")
     parser.add_argument("--out", type=Path, default=Path("out/bench_agent"), help="Folder for the per-episode JSONL.")
     parser.add_argument("--summarize", type=Path, default=None,
                         help="Only report on an existing per-episode JSONL (a run cut short): the houses every run finished.")
@@ -129,7 +153,7 @@ def main() -> None:
     runs = [r for r in args.runs.split(",") if r]
     t0 = time.time()
     if args.summarize is not None:
-        report(finished_houses(args.summarize, runs), runs, args, None)
+        report(finished_houses(args.summarize, runs), runs, args, None, None)
         return
     args.out.mkdir(parents=True, exist_ok=True)
     out_file = str(args.out / f"episodes_seed{args.seed}.jsonl")
@@ -139,7 +163,11 @@ def main() -> None:
     jobs = [(seed, episodes, run, args.width, args.height, out_file) for seed, episodes in houses for run in runs]
     with ProcessPoolExecutor(args.workers) as pool:
         results = [row for rows in pool.map(run_house, jobs) for row in rows]
-    report(results, runs, args, t0)
+    timing = None
+    if args.timing_episodes > 0 and houses and houses[0][1]:
+        timing = timing_pass(houses[0][0], houses[0][1][: args.timing_episodes], ["aerr", "greedy_value"],
+                             args.width, args.height)
+    report(results, runs, args, t0, timing)
 
 
 def _image_px(rows: list[dict]) -> list[int] | None:
@@ -167,9 +195,12 @@ def finished_houses(path: Path, runs: list[str]) -> list[dict]:
     return [r for r in rows if r["house"] in done and r["run"] in runs]
 
 
-def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: float | None) -> None:
+def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: float | None,
+           timing: dict[str, float] | None) -> None:
     """Print per-run summaries and, last, the figures as one JSON object (t0: the start of a
-    live run; None when summarizing a JSONL, whose image size comes from its rows, if recorded)."""
+    live run; None when summarizing a JSONL, whose image size comes from its rows, if recorded).
+    timing: `timing_pass` medians by preset; agent_step_ms is the full agent's there, else
+    the run's own (under load)."""
     by_run = {run: [r for r in results if r["run"] == run] for run in runs}
     summaries = {run: summary_of(rows) for run, rows in by_run.items() if rows}
     for run, s in summaries.items():
@@ -184,6 +215,11 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
             inter_base = summaries[base]["inter_floor_sr"]
             if inter_base and summaries["aerr"]["inter_floor_sr"] is not None:
                 ratios[f"inter_floor_sr_ratio_to_{base}"] = summaries["aerr"]["inter_floor_sr"] / inter_base
+    under_load = statistics.median([r["agent_step_ms"] for r in main_rows]) if main_rows else None
+    if timing:
+        ratios["agent_step_ms_ratio_to_greedy_value"] = timing["aerr"] / timing["greedy_value"]
+        print(f"agent step, alone: {timing['aerr']:.1f} ms (greedy value {timing['greedy_value']:.1f} ms); "
+              f"in the run, {args.workers} workers sharing the cores: {_fmt(under_load)} ms")
     for name, value in ratios.items():
         print(f"{name}: {value:.2f}")
     figures = {
@@ -197,7 +233,8 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
         "nearest_frontier_inter_floor_sr": summaries.get("nearest_frontier", {}).get("inter_floor_sr"),
         "greedy_value_sr": summaries.get("greedy_value", {}).get("sr"),
         "greedy_value_inter_floor_sr": summaries.get("greedy_value", {}).get("inter_floor_sr"),
-        "agent_step_ms": statistics.median([r["agent_step_ms"] for r in main_rows]) if main_rows else None,
+        "agent_step_ms": timing["aerr"] if timing else under_load,
+        "agent_step_ms_under_load": under_load,
         "agent_errors": sum(r["errors"] for r in results),
         **ratios,
         "image_px": _image_px(results) or ([args.width, args.height] if t0 is not None else None),
