@@ -42,6 +42,9 @@ class StairSightingConfig(BaseModel):
     max_visits: int = Field(default=2, ge=0, description="Sightings visited per floor at most (each costs a walk and a look).")
 
 
+_OFFSET = 1 << 20  # cells added to (i, j) so that the packed keys stay non-negative
+
+
 @dataclass(frozen=True)
 class Sighting:
     """Where to look for a flight: the cell's centre (world xy, m) and whether it goes down."""
@@ -70,15 +73,19 @@ class StairSightings:
         pts, rise = pts[keep], rise[keep]
         if rise.size == 0:
             return 0
-        # Bin on the grid with numpy (a detection holds thousands of points, its cells a few dozen).
-        keys = np.column_stack([np.floor(pts[:, :2] / c.cell_m).astype(int), np.where(rise > 0, 1, -1)])
-        cells, inverse = np.unique(keys, axis=0, return_inverse=True)
+        # Bin on the grid with numpy (a detection holds thousands of points, its cells a few dozen):
+        # one int64 key per point, (i, j) offset by 2^20 cells (262 km at 0.25 m) and the direction bit.
+        ij = np.floor(pts[:, :2] / c.cell_m).astype(np.int64) + _OFFSET
+        keys, inverse = np.unique((ij[:, 0] << 22 | ij[:, 1]) << 1 | (rise > 0), return_inverse=True)
         inverse = inverse.ravel()
-        counts = np.bincount(inverse, minlength=len(cells))
-        top = np.full(len(cells), -np.inf)
+        counts = np.bincount(inverse, minlength=len(keys))
+        top = np.full(len(keys), -np.inf)
         np.maximum.at(top, inverse, rise)
+        cells_i, cells_j = (keys >> 23) - _OFFSET, ((keys >> 1) & ((1 << 22) - 1)) - _OFFSET
+        directions = np.where(keys & 1, 1, -1)
         grid = self.cells.setdefault(floor_id, {})
-        for (i, j, direction), n, z in zip(cells.tolist(), counts.tolist(), top.tolist(), strict=True):
+        for i, j, direction, n, z in zip(cells_i.tolist(), cells_j.tolist(), directions.tolist(), counts.tolist(),
+                                         top.tolist(), strict=True):
             cell = grid.setdefault((i, j, direction), [0, z])
             cell[0] += n
             cell[1] = max(cell[1], z)

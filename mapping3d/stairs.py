@@ -352,9 +352,21 @@ def stair_mask(detection: StairDetection, frame_cells: tuple[int, int], surface_
                layer_cell_m: float) -> NDArray[np.bool_]:
     """The detection's cells painted on a finer layer grid of the same origin (shape `frame_cells`)."""
     mask = np.zeros(frame_cells, bool)
+    cells = np.asarray(detection.cells_ij, np.int64).reshape(-1, 2)
+    if len(cells) == 0:
+        return mask
     scale = surface_cell_m / layer_cell_m
-    for i, j in detection.cells_ij:
-        a0, a1 = round(i * scale), round((i + 1) * scale)
-        b0, b1 = round(j * scale), round((j + 1) * scale)
-        mask[a0:a1, b0:b1] = True
+    lo, hi = cells.min(axis=0), cells.max(axis=0)
+    coarse = np.zeros(hi - lo + 1, bool)
+    coarse[cells[:, 0] - lo[0], cells[:, 1] - lo[1]] = True
+    # Coarse cell k covers the fine cells [round(k·scale), round((k+1)·scale)): each fine row and
+    # column of the bounding box looks its coarse one up among those edges.
+    edges_i = np.round(np.arange(lo[0], hi[0] + 2) * scale).astype(np.int64)
+    edges_j = np.round(np.arange(lo[1], hi[1] + 2) * scale).astype(np.int64)
+    a = np.arange(max(0, edges_i[0]), min(frame_cells[0], edges_i[-1]))
+    b = np.arange(max(0, edges_j[0]), min(frame_cells[1], edges_j[-1]))
+    if a.size and b.size:
+        ka = np.searchsorted(edges_i, a, side="right") - 1
+        kb = np.searchsorted(edges_j, b, side="right") - 1
+        mask[a[0]:a[-1] + 1, b[0]:b[-1] + 1] = coarse[ka][:, kb]
     return mask
