@@ -173,6 +173,7 @@ class AgentState:
     recover_waypoints: list[tuple[float, float]] = field(default_factory=list)
     recover_steps: int = 0
     navigate: TargetCandidate | None = None
+    approach: tuple[int, tuple[float, float]] | None = None  # (step chosen, xy m) of the target's approach cell
     navigate_steps: int = 0
     reminisce_queue: list[tuple[str, tuple[float, float]]] = field(default_factory=list)
     reminisce_started: bool = False
@@ -843,6 +844,7 @@ class AerrAgent:
             if not confirmed:
                 return None, "target_rejected"
             s.navigate, s.navigate_steps = min(confirmed, key=lambda t: t.distance_xy_m(ctx.xy)), 0
+            s.approach = None
         target = s.navigate
         if not self.targets.is_confirmed(target):  # looked at again and not detected: a hallucination or confusion
             s.navigate = None
@@ -858,13 +860,7 @@ class AerrAgent:
         if self._stuck() and s.navigate_steps > self.config.recovery.n_rec:
             s.positions_xy = s.positions_xy[-1:]
             return Action.TURN_LEFT, None
-        # Aim at the walkable cell nearest the object's nearest point (the object itself is an obstacle).
-        nearest = target.points_world[np.argmin(np.linalg.norm(target.points_world[:, :2] - ctx.xy, axis=1)), :2]
-        layers = ctx.layers
-        goal = nearest
-        if layers is not None:
-            snapped = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, nearest, 1.0)
-            goal = snapped if snapped is not None else nearest
+        goal = self._approach_goal(ctx, target)
         action = self._move_to(ctx, goal)
         if action is None:
             if target.distance_xy_m(ctx.xy) <= 1.0:  # as close as the map lets it get: within a view point's reach
@@ -873,6 +869,64 @@ class AerrAgent:
             s.navigate = None
             return None, "target_rejected"
         return action, None
+
+    def _approach_goal(self, ctx: _Step, target: TargetCandidate) -> NDArray[np.float64]:
+        """Where to walk to reach a target: the walkable cell of the known map within STOP reach of
+        the object that is geodesically nearest the agent (kept `replan_every_steps` steps). When
+        none is known yet, the walkable cell nearest the object's nearest point (unknown counts as
+        free); aiming at that point from wherever the agent stands can swap sides of a wall."""
+        s, c, layers = self.state, self.config, ctx.layers
+        nearest = target.points_world[np.argmin(np.linalg.norm(target.points_world[:, :2] - ctx.xy, axis=1)), :2]
+        if layers is None:
+            return nearest
+        if s.approach is not None and s.step - s.approach[0] < c.replan_every_steps:
+            return np.array(s.approach[1])
+        known = traversable_mask(layers, allow_unknown=False, stairs=False)
+        reach = max(1, int((c.stop_radius_m - layers.frame.cell_m) / layers.frame.cell_m))
+        i, j, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
+        if inside.any():
+            i0, j0 = max(0, int(i[inside].min()) - reach), max(0, int(j[inside].min()) - reach)
+            i1 = min(layers.frame.shape[0], int(i[inside].max()) + reach + 1)
+            j1 = min(layers.frame.shape[1], int(j[inside].max()) + reach + 1)
+            ring = np.zeros((i1 - i0, j1 - j0), np.uint8)
+            ring[i[inside] - i0, j[inside] - j0] = 1
+            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+            ring = cv2.dilate(ring, kernel).astype(bool) & known[i0:i1, j0:j1]
+            start = nearest_traversable(known, layers.frame, ctx.xy, 0.6)
+            if ring.any() and start is not None:
+                field_ = distance_field(known, layers.frame, start, c.search_radius_m)
+                d = np.where(ring, field_.dist_m[i0:i1, j0:j1], np.inf)
+                if np.isfinite(d).any():
+                    xy = self._nearest_in_sight(layers, target, d, (i0, j0))
+                    s.approach = (s.step, (float(xy[0]), float(xy[1])))
+                    return xy
+        snapped = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, nearest, 1.0)
+        return snapped if snapped is not None else nearest
+
+    @staticmethod
+    def _nearest_in_sight(layers: FloorLayers, target: TargetCandidate, distance_m: NDArray[np.float64],
+                          origin_ij: tuple[int, int]) -> NDArray[np.float64]:
+        """The cell of least finite `distance_m` (a window at `origin_ij`) whose straight line to the
+        object's nearest point crosses no obstacle but the object's own cells (a view point sees its
+        object; one behind a wall does not); the least-distance cell if none does."""
+        obj = np.zeros(layers.frame.shape, np.uint8)
+        oi, oj, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
+        obj[oi[inside], oj[inside]] = 1
+        walls = layers.obstacle & ~obj.astype(bool)
+        finite = np.flatnonzero(np.isfinite(distance_m))
+        order = finite[np.argsort(distance_m.ravel()[finite], kind="stable")]
+        cells = np.column_stack(np.unravel_index(order, distance_m.shape)) + np.array(origin_ij)
+        xy = layers.frame.xy_from_ij(cells[:, 0], cells[:, 1]).reshape(-1, 2)
+        points = target.points_world[:, :2]
+        nearest = points[np.argmin(np.linalg.norm(xy[:, None, :] - points[None, :, :], axis=2), axis=1)]
+        steps = max(2, int(np.ceil(np.linalg.norm(nearest - xy, axis=1).max() / (0.5 * layers.frame.cell_m))) + 1)
+        t = np.linspace(0.0, 1.0, steps)[None, :, None]
+        samples = (xy[:, None, :] + t * (nearest - xy)[:, None, :]).reshape(-1, 2)
+        si, sj, ok = layers.frame.ij_from_xy(samples)
+        hit = np.zeros(len(samples), bool)
+        hit[ok] = walls[si[ok], sj[ok]]
+        clear = ~hit.reshape(len(xy), steps).any(axis=1)
+        return xy[int(np.argmax(clear))] if clear.any() else xy[0]
 
     def _reminisce(self, ctx: _Step) -> tuple[Action | None, str | None]:
         s = self.state

@@ -498,3 +498,25 @@ def test_paths_cross_a_flight_only_on_the_way_to_or_up_a_staircase(world) -> Non
     for mode in Mode:
         agent.state.mode = mode
         assert agent._may_take_stairs() == (mode in (Mode.REMINISCE, Mode.CLIMB)), mode
+
+
+def test_a_target_behind_a_wall_is_approached_from_its_own_side(world) -> None:
+    from aerrnav.agent.aerr import _Step
+    from aerrnav.agent.targets import TargetCandidate
+    from aerrnav.mapping3d.doors import DoorConfig
+    from aerrnav.mapping3d.grid import GridFrame
+    from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
+
+    agent, obs = _agent(world)
+    layers = FloorLayers(floor_id=0, z_m=0.0, frame=GridFrame((0.0, 0.0), 0.05, (200, 200)), config=LayerConfig(),
+                         door_config=DoorConfig())
+    layers.explored[:] = True
+    layers.obstacle_counts[100, :170] = 5  # a wall across x = 5.0 m, a door at y > 8.5 m
+    tv = TargetCandidate(0, "tv_monitor", np.array([[5.1, 2.5, 1.0], [5.15, 2.6, 1.0]]), 0)
+    ctx = _Step(obs, np.array([4.5, 2.5]), 0.0, layers, 1.4)
+    agent.state.step, agent.state.approach = 50, None
+    goal = agent._approach_goal(ctx, tv)
+    assert goal[0] > 5.0 + agent.body.radius_m  # the tv's side of the wall, through the door
+    assert tv.distance_xy_m(goal) <= agent.config.stop_radius_m
+    ctx.xy = np.array([4.5, 3.5])
+    assert np.allclose(agent._approach_goal(ctx, tv), goal)  # kept while the choice is fresh
