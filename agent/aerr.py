@@ -183,6 +183,8 @@ class AgentState:
     climb_steps: int = 0
     climb_pitch: int = 0
     climb_bumps: int = 0
+    climb_level_steps: int = 0  # steps in a row on the new floor's level during a climb
+    came_up_at: dict[int, tuple[float, float]] = field(default_factory=dict)  # floor -> where a climb up ended (xy m)
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     look_queue: list[Action] = field(default_factory=list)  # a tilted look at a flight's head (S_rem)
     sighting_down: bool = False  # the stair sighting being visited is a flight's head (going down)
@@ -724,9 +726,14 @@ class AerrAgent:
         return Action.LOOK_DOWN, None
 
     def _down_stairs_near(self, xy: tuple[float, float]) -> bool:
+        """A staircase going down from this floor is known within 3 m: one mapped, or the one the
+        agent came up by."""
         s = self.state
         if s.floor_id is None:
             return False
+        came_up = s.came_up_at.get(s.floor_id)
+        if came_up is not None and math.dist(came_up, xy) <= 3.0:
+            return True
         return any(st.direction_from(s.floor_id) == "down" and math.dist(st.center_xy_m, xy) <= 3.0
                    for st in self.mapper.stairs_from(s.floor_id))
 
@@ -1046,6 +1053,7 @@ class AerrAgent:
         s.stairs_near_steps = s.reminisce_visit_steps = 0
         s.reminisce_queue.pop(0)
         s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
+        s.climb_level_steps = 0
         return None, "stairs_reached"
 
     def _reminisce_plan(self, ctx: _Step) -> list[tuple[str, tuple[float, float]]]:
@@ -1150,10 +1158,13 @@ class AerrAgent:
             stair = s.climb = fresh[0]
         going_up = s.climb_from_floor == stair.lower_floor_id
         line = self._climb_line(stair, going_up)
-        if arrived and math.dist(ctx.xy, line[-1]) <= 0.4:
+        s.climb_level_steps = s.climb_level_steps + 1 if arrived else 0
+        if arrived and (math.dist(ctx.xy, line[-1]) <= 0.4 or s.climb_level_steps > c.climb_level_max_steps):
             if s.climb_pitch != 0:
                 s.climb_pitch += 1
                 return Action.LOOK_UP, None
+            if going_up and s.floor_id is not None:  # the hole it came up through is no new stairwell
+                s.came_up_at[s.floor_id] = (float(ctx.xy[0]), float(ctx.xy[1]))
             return None, "new_floor"
         if not going_up and s.climb_pitch == 0 and s.climb_steps == 1:
             s.climb_pitch = -1
@@ -1177,9 +1188,10 @@ class AerrAgent:
         aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 or passed else line[k]  # never aim back at a passed point
         if arrived and math.dist(ctx.xy, line[-1]) > 0.4:
             aim = line[-1]
-        elif not arrived and k == len(line) - 1 and d[k] < 0.35 and len(line) >= 2:
-            # At the line's end but not on the new floor (the treads were mapped only part way
-            # up): walk on in the flight's direction instead of turning back to the end point.
+        elif (not arrived and k == len(line) - 1 and len(line) >= 2
+              and (d[k] < 0.35 or float(np.dot(ctx.xy - line[-1], line[-1] - line[-2])) > 0)):
+            # At or past the line's end but not on the new floor (the treads were mapped only part
+            # way up): walk on in the flight's direction instead of turning back to the end point.
             ahead = line[-1] - line[-2]
             aim = ctx.xy + ahead / max(float(np.linalg.norm(ahead)), 1e-9)
         along = line[min(k + 1, len(line) - 1)] - line[max(k - 1, 0)]

@@ -79,6 +79,11 @@ class AerrConfig(BaseModel):
     slow_thinking_hold_steps: int = Field(default=20, ge=1, description="Steps the reasoner's chosen frontier is kept.")
     navigate_max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
     climb_max_steps: int = Field(default=70, ge=1, description="Steps on a staircase before the climb counts as failed.")
+    climb_level_max_steps: int = Field(
+        default=6, ge=0,
+        description="Steps on the new floor's level spent walking toward the climbing line's end before the climb "
+                    "counts as done anyway: an end extrapolated past the last tread seen can lie in a wall.",
+    )
     stairs_visit_max_steps: int = Field(
         default=160, ge=1,
         description="Steps to reach a staircase's entry before trying other stairs: a house's far side is 15 m "

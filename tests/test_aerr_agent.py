@@ -342,6 +342,28 @@ def test_a_climb_never_aims_back_at_a_tread_it_has_passed(world) -> None:
     assert agent._climb(facing_next) == (Action.MOVE_FORWARD, None)
 
 
+def test_a_climb_past_the_mapped_end_walks_on(world) -> None:
+    """Treads mapped part way up: 0.5 m past the line's end and not on the new floor, the agent
+    walks on up the flight; it used to turn back to the end point and shuttle."""
+    import dataclasses
+
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    x0, y0 = float(ctx.xy[0]), float(ctx.xy[1])
+    box = _stair_at(ctx.xy, s.floor_id, None)
+    # +x is up the flight; the line ends 1.0 m (climb_overshoot_m) + 0.5 m (run) past the last tread, at x0 − 0.5.
+    treads = np.array([[x0 - 2.3, y0, 0.2], [x0 - 2.0, y0, 0.4]])
+    s.climb = StairDetection(s.floor_id, None, box.footprint_xy_m, box.cells_ij, (x0 - 2.7, y0, 0.0), None,
+                             0.0, 0.0, 0.2, 0.5, 2, (0.2, 0.4), 0.9, treads)
+    s.climb_from_floor, s.climb_steps, s.climb_pitch = s.floor_id, 5, 0
+    agent.mapper.stairs = [s.climb]
+    line = agent._climb_line(s.climb, going_up=True)
+    assert line[-1][0] < x0 - 0.35
+    facing_up = dataclasses.replace(ctx, yaw=0.0)
+    assert agent._climb(facing_up) == (Action.MOVE_FORWARD, None)
+
+
 def test_a_hole_in_the_floor_is_inspected_and_the_stairs_down_found() -> None:
     """On the upper floor 1.5 m behind the head of the stairs: a level camera sees no tread, only
     rays with no return where the floor should be; the agent walks to the hole's edge, looks
@@ -520,3 +542,31 @@ def test_a_target_behind_a_wall_is_approached_from_its_own_side(world) -> None:
     assert tv.distance_xy_m(goal) <= agent.config.stop_radius_m
     ctx.xy = np.array([4.5, 3.5])
     assert np.allclose(agent._approach_goal(ctx, tv), goal)  # kept while the choice is fresh
+
+
+def test_the_stairwell_a_climb_came_up_by_is_not_inspected_as_a_new_hole(world) -> None:
+    agent, obs = _agent(world)
+    s = agent.state
+    here = (float(obs.pose.xyz_world[0]), float(obs.pose.xyz_world[1]))
+    agent.mapper.stairs = []
+    assert not agent._down_stairs_near(here)
+    s.came_up_at[s.floor_id] = (here[0] + 1.0, here[1])
+    assert agent._down_stairs_near(here)
+    assert not agent._down_stairs_near((here[0] + 5.0, here[1]))
+
+
+def test_a_climb_on_the_new_floor_ends_even_short_of_its_line(world) -> None:
+    """On the new floor's level, the line's end (extrapolated past the last tread) may lie in a
+    wall: after climb_level_max_steps steps the climb is done anyway, not failed."""
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    x0, y0 = float(ctx.xy[0]), float(ctx.xy[1])
+    box = _stair_at(ctx.xy, s.floor_id, None)
+    treads = np.array([[x0 + 2.0, y0, 0.2], [x0 + 2.3, y0, 0.4]])  # the line ends 3 m ahead
+    s.climb = StairDetection(7, s.floor_id, box.footprint_xy_m, box.cells_ij, None, (x0 + 1.6, y0, 0.0),
+                             0.0, 0.0, 0.2, 0.5, 2, (0.2, 0.4), 0.9, treads)
+    s.climb_from_floor, s.climb_steps, s.climb_pitch, s.climb_level_steps = 7, 5, 0, 0  # came from floor 7, below
+    agent.mapper.stairs = [s.climb]
+    events = [agent._climb(ctx)[1] for _ in range(agent.config.climb_level_max_steps + 1)]
+    assert events[:-1] == [None] * agent.config.climb_level_max_steps and events[-1] == "new_floor"
