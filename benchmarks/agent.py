@@ -7,7 +7,11 @@ is kept across houses: a house whose goal categories are on every floor can have
 embedded backends. Runs: the full agent with a perfect detector, the full agent with the
 noisy detector, and the two baselines, all on the same episodes. Per-episode results go to
 `--out` as JSONL while the run goes on, house by house; `--summarize <jsonl>` reports on
-the houses every run finished (a run cut short). The last printed line is one JSON object.
+the houses every run finished (a run cut short). Once the runs are done, the first house's
+first `--timing-episodes` episodes are run again in this process alone, full agent and
+greedy-value baseline: `agent_step_ms` is the full agent's median compute per step there
+(the runs' own median, measured while the workers share the cores, is
+`agent_step_ms_under_load`). The last printed line is one JSON object.
 """
 
 from __future__ import annotations
