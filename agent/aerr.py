@@ -192,6 +192,7 @@ class AgentState:
     visit_goal: tuple[float, float] | None = None  # the place S_rem walks to, for its progress test
     visit_best_m: float = math.inf  # the least remaining way to it so far (m)
     visit_best_step: int = 0  # the step that came nearest
+    visit_checked_step: int = -10  # the last step the test ran: a gap means a new walk
     came_up_at: dict[int, tuple[float, float]] = field(default_factory=dict)  # floor -> where a climb up ended (xy m)
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     look_queue: list[Action] = field(default_factory=list)  # a tilted look at a flight's head (S_rem)
@@ -897,9 +898,10 @@ class AerrAgent:
                 np.linalg.norm(cache.path_xy[k] - ctx.xy))
         else:
             remaining = math.dist(ctx.xy, goal)
-        if s.visit_goal is None or math.dist(s.visit_goal, goal) > 0.5 or remaining < s.visit_best_m - 0.5:
-            if s.visit_goal is None or math.dist(s.visit_goal, goal) > 0.5:
-                s.visit_goal = goal
+        fresh = s.visit_goal is None or math.dist(s.visit_goal, goal) > 0.5 or s.step - s.visit_checked_step > 1
+        s.visit_checked_step = s.step
+        if fresh or remaining < s.visit_best_m - 0.5:  # a new walk (or a later one to the same place), or progress
+            s.visit_goal = goal
             s.visit_best_m, s.visit_best_step = remaining, s.step
             return False
         if s.step - s.visit_best_step > c.visit_stall_steps:

@@ -616,3 +616,14 @@ def test_a_climb_blocked_past_its_last_tread_crosses_the_landing(world) -> None:
     assert actions == [Action.MOVE_FORWARD] * 3 and s.landing_stage == 3
     agent._climb(ctx)  # still at the landing's height: a U, walk back along the first flight
     assert s.landing_stage == 4 and s.climb_heading is not None and s.climb_heading[0] == pytest.approx(-1.0)
+
+
+def test_a_later_walk_to_the_same_place_starts_its_progress_test_afresh(world) -> None:
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    s = agent.state
+    s.path_cache = None
+    goal = ctx.xy + np.array([6.0, 0.0])
+    assert not agent._visit_stalled(ctx, goal)
+    s.step += 10 * agent.config.visit_stall_steps  # the walk ended otherwise; much later, the same place again
+    assert not agent._visit_stalled(ctx, goal)
