@@ -586,7 +586,9 @@ def test_a_reminisce_walk_without_progress_is_given_up(world) -> None:
     assert not any(stalled[:-1]) and stalled[-1]
     assert not agent._visit_stalled(ctx, goal + np.array([0.0, 3.0]))  # another place starts afresh
     ctx.xy = ctx.xy + np.array([1.0, 0.0])  # 1 m nearer: progress
-    s.step += agent.config.visit_stall_steps
+    s.step += 1
+    assert not agent._visit_stalled(ctx, goal + np.array([0.0, 3.0]))
+    s.step += 10 * agent.config.visit_stall_steps  # that walk ended otherwise; much later, the same place again
     assert not agent._visit_stalled(ctx, goal + np.array([0.0, 3.0]))
 
 
@@ -617,13 +619,3 @@ def test_a_climb_blocked_past_its_last_tread_crosses_the_landing(world) -> None:
     agent._climb(ctx)  # still at the landing's height: a U, walk back along the first flight
     assert s.landing_stage == 4 and s.climb_heading is not None and s.climb_heading[0] == pytest.approx(-1.0)
 
-
-def test_a_later_walk_to_the_same_place_starts_its_progress_test_afresh(world) -> None:
-    agent, obs = _agent(world)
-    ctx = _ctx(agent, obs)
-    s = agent.state
-    s.path_cache = None
-    goal = ctx.xy + np.array([6.0, 0.0])
-    assert not agent._visit_stalled(ctx, goal)
-    s.step += 10 * agent.config.visit_stall_steps  # the walk ended otherwise; much later, the same place again
-    assert not agent._visit_stalled(ctx, goal)
