@@ -184,15 +184,7 @@ class AgentState:
     climb_steps: int = 0
     climb_pitch: int = 0
     climb_bumps: int = 0
-    landing_stage: int = 0  # 0 none; 1, 2 turned to one side, then the other; 3 crossing; 4 walking on
-    landing_queue: list[Action] = field(default_factory=list)
-    landing_z: float = 0.0  # foot height where the crossing began (m)
-    climb_heading: tuple[float, float] | None = None  # after a landing: the direction to walk on (unit xy)
     climb_level_steps: int = 0  # steps in a row on the new floor's level during a climb
-    visit_goal: tuple[float, float] | None = None  # the place S_rem walks to, for its progress test
-    visit_best_m: float = math.inf  # the least remaining way to it so far (m)
-    visit_best_step: int = 0  # the step that came nearest
-    visit_checked_step: int = -10  # the last step the test ran: a gap means a new walk
     came_up_at: dict[int, tuple[float, float]] = field(default_factory=dict)  # floor -> where a climb up ended (xy m)
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     look_queue: list[Action] = field(default_factory=list)  # a tilted look at a flight's head (S_rem)
@@ -886,29 +878,6 @@ class AerrAgent:
             return None, "target_rejected"
         return action, None
 
-    def _visit_stalled(self, ctx: _Step, goal_xy: NDArray[np.float64]) -> bool:
-        """S_rem's walk to a place has not come 0.5 m nearer (along the planned path, else straight)
-        in `visit_stall_steps` steps: blocked, or turning on the spot between two headings."""
-        s, c = self.state, self.config
-        goal = (float(goal_xy[0]), float(goal_xy[1]))
-        cache = s.path_cache
-        if cache is not None and math.dist(cache.goal_xy, goal) <= 0.1 and len(cache.path_xy) >= 2:
-            k = int(np.argmin(np.linalg.norm(cache.path_xy - ctx.xy, axis=1)))
-            remaining = float(np.linalg.norm(np.diff(cache.path_xy[k:], axis=0), axis=1).sum()) + float(
-                np.linalg.norm(cache.path_xy[k] - ctx.xy))
-        else:
-            remaining = math.dist(ctx.xy, goal)
-        fresh = s.visit_goal is None or math.dist(s.visit_goal, goal) > 0.5 or s.step - s.visit_checked_step > 1
-        s.visit_checked_step = s.step
-        if fresh or remaining < s.visit_best_m - 0.5:  # a new walk (or a later one to the same place), or progress
-            s.visit_goal = goal
-            s.visit_best_m, s.visit_best_step = remaining, s.step
-            return False
-        if s.step - s.visit_best_step > c.visit_stall_steps:
-            s.visit_goal = None
-            return True
-        return False
-
     def _approach_goal(self, ctx: _Step, target: TargetCandidate) -> NDArray[np.float64]:
         """Where to walk to reach a target: the walkable cell of the known map within STOP reach of
         the object that is geodesically nearest the agent (kept `replan_every_steps` steps). When
@@ -1010,8 +979,7 @@ class AerrAgent:
                 s.reminisce_visit_steps += 1
                 if action is None and math.dist(ctx.xy, entry) <= 0.8:  # as near as the map allows
                     return self._stairs_reached(stair)
-                if (action is None or s.reminisce_visit_steps > self.config.stairs_visit_max_steps
-                        or self._visit_stalled(ctx, entry)):  # no way there: try other stairs
+                if action is None or s.reminisce_visit_steps > self.config.stairs_visit_max_steps:  # no way there: try other stairs
                     s.reminisce_queue.pop(0)
                     s.reminisce_visit_steps = 0
                     s.failed_stairs.append(tuple(stair.center_xy_m))
@@ -1032,7 +1000,7 @@ class AerrAgent:
             else:
                 action = self._move_to(ctx, np.array(xy))
             max_steps = self.config.stairs_visit_max_steps if kind == "stair_sighting" else self.config.keypoint_visit_max_steps
-            if action is None or s.reminisce_visit_steps > max_steps or self._visit_stalled(ctx, np.array(xy)):
+            if action is None or s.reminisce_visit_steps > max_steps:
                 s.reminisce_queue.pop(0)
                 s.reminisce_visit_steps = 0
                 for candidate in self.targets.unconfirmed(s.floor_id):
@@ -1086,8 +1054,7 @@ class AerrAgent:
         s.stairs_near_steps = s.reminisce_visit_steps = 0
         s.reminisce_queue.pop(0)
         s.climb, s.climb_from_floor, s.climb_steps, s.climb_pitch = stair, s.floor_id, 0, 0
-        s.climb_level_steps = s.landing_stage = 0
-        s.landing_queue, s.climb_heading = [], None
+        s.climb_level_steps = 0
         return None, "stairs_reached"
 
     def _reminisce_plan(self, ctx: _Step) -> list[tuple[str, tuple[float, float]]]:
@@ -1193,8 +1160,7 @@ class AerrAgent:
         going_up = s.climb_from_floor == stair.lower_floor_id
         line = self._climb_line(stair, going_up)
         s.climb_level_steps = s.climb_level_steps + 1 if arrived else 0
-        if arrived and (math.dist(ctx.xy, line[-1]) <= 0.4 or s.climb_level_steps > c.climb_level_max_steps
-                        or s.climb_heading is not None):  # past a landing the line's end is no guide
+        if arrived and (math.dist(ctx.xy, line[-1]) <= 0.4 or s.climb_level_steps > c.climb_level_max_steps):
             if s.climb_pitch != 0:
                 s.climb_pitch += 1
                 return Action.LOOK_UP, None
@@ -1219,8 +1185,6 @@ class AerrAgent:
             s.climb_bumps += 1
         d = np.linalg.norm(line - ctx.xy, axis=1)
         k = int(np.argmin(d))
-        if not arrived and (landing := self._cross_landing(ctx, line, k, foot_z)) is not None:
-            return landing, None
         passed = k + 1 < len(line) and float(np.dot(ctx.xy - line[k], line[k + 1] - line[k])) > 0
         aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 or passed else line[k]  # never aim back at a passed point
         if arrived and math.dist(ctx.xy, line[-1]) > 0.4:
@@ -1231,8 +1195,6 @@ class AerrAgent:
             # way up): walk on in the flight's direction instead of turning back to the end point.
             ahead = line[-1] - line[-2]
             aim = ctx.xy + ahead / max(float(np.linalg.norm(ahead)), 1e-9)
-        if not arrived and s.climb_heading is not None:  # past a landing the line does not reach
-            aim = ctx.xy + np.array(s.climb_heading)
         along = line[min(k + 1, len(line) - 1)] - line[max(k - 1, 0)]
         along = along / max(float(np.linalg.norm(along)), 1e-9)
         offset = _CLIMB_OFFSETS_M[s.climb_bumps % len(_CLIMB_OFFSETS_M)]
@@ -1243,50 +1205,6 @@ class AerrAgent:
         if abs(bearing) > half_turn:
             return (Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT), None
         return Action.MOVE_FORWARD, None
-
-    def _cross_landing(self, ctx: _Step, line: NDArray[np.float64], k: int, foot_z: float) -> Action | None:
-        """Off the floor, blocked (3 bumps) at or past the last tread seen: the flight turns on a landing
-        the map has not seen past (an L or a U). Turn 90° to the side that is open (the depth ahead
-        beyond 1 m), cross 0.75 m, then walk on: along that heading if the feet rose or fell on the
-        way (an L's next flight), back along the first flight if not (a U's, beside it)."""
-        s = self.state
-        if s.landing_queue:
-            return s.landing_queue.pop(0)
-        quarter = max(1, round(90.0 / self.body.turn_angle_deg))
-        if s.landing_stage == 0:
-            from_z = self.mapper.floor_registry.get(s.climb_from_floor).z_m if s.climb_from_floor is not None else foot_z
-            if abs(foot_z - from_z) <= 0.3 or s.climb_bumps < 3 or k < len(line) - 2 or len(line) < 2:
-                return None
-            s.landing_stage, s.landing_queue = 1, [Action.TURN_LEFT] * (quarter - 1)
-            return Action.TURN_LEFT
-        if s.landing_stage in (1, 2):
-            if self._open_ahead(ctx.observation, 1.0):
-                s.landing_stage, s.landing_z = 3, foot_z
-                s.landing_queue = [Action.MOVE_FORWARD] * 2
-                return Action.MOVE_FORWARD
-            if s.landing_stage == 2:  # shut both ways: leave it to the line and the timeout
-                s.landing_stage = 4
-                return None
-            s.landing_stage, s.landing_queue = 2, [Action.TURN_RIGHT] * (2 * quarter - 1)
-            return Action.TURN_RIGHT
-        if s.landing_stage == 3:
-            s.landing_stage = 4
-            if abs(foot_z - s.landing_z) > 0.1:
-                s.climb_heading = (math.cos(ctx.yaw), math.sin(ctx.yaw))
-            else:
-                back = line[-2] - line[-1]
-                back = back / max(float(np.linalg.norm(back)), 1e-9)
-                s.climb_heading = (float(back[0]), float(back[1]))
-        return None
-
-    @staticmethod
-    def _open_ahead(observation: Observation, clear_m: float) -> bool:
-        """The median valid depth of the image's central fifth is beyond `clear_m`."""
-        depth = observation.depth_m
-        h, w = depth.shape
-        centre = depth[2 * h // 5: 3 * h // 5, 2 * w // 5: 3 * w // 5]
-        valid = centre[np.isfinite(centre) & (centre > 0)]
-        return bool(valid.size) and float(np.median(valid)) > clear_m
 
     def _climb_line(self, stair: StairDetection, going_up: bool) -> NDArray[np.float64]:
         """World xy points to walk through: entry, tread centres, past the far end."""

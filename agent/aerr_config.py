@@ -89,12 +89,6 @@ class AerrConfig(BaseModel):
         description="Steps to reach a staircase's entry before trying other stairs: a house's far side is 15 m "
                     "(60 steps of 0.25 m) away, twice that with turns and detours.",
     )
-    visit_stall_steps: int = Field(
-        default=40, ge=1,
-        description="Steps S_rem's walk to a place (stairs, keypoint, stair sighting) may go without coming 0.5 m "
-                    "nearer along its path before the place is given up (40 steps walk 10 m; one agent had turned "
-                    "on the spot between two headings for 100 steps).",
-    )
     stairs_near_m: float = Field(default=1.0, gt=0, description="Within this of a staircase's entry (m) the agent is near it.")
     stairs_near_max_steps: int = Field(
         default=6, ge=1,

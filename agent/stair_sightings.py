@@ -38,11 +38,6 @@ class StairSightingConfig(BaseModel):
     max_depth_m: float = Field(default=5.0, gt=0, description="Stair pixels farther than this are ignored (m).")
     stride_px: int = Field(default=2, ge=1, description="Pixel stride of the back-projection.")
     min_cell_points: int = Field(default=3, ge=1, description="Points a cell needs to be a sighting.")
-    min_cell_frames: int = Field(
-        default=2, ge=1,
-        description="Frames whose detections a cell needs to be a sighting: a detector's hallucinated box is "
-                    "one frame's, a flight in view is detected frame after frame.",
-    )
     visited_radius_m: float = Field(default=1.5, gt=0, description="Sightings this close to a visited one are done (m).")
     max_visits: int = Field(default=2, ge=0, description="Sightings visited per floor at most (each costs a walk and a look).")
 
@@ -60,9 +55,8 @@ class Sighting:
 
 @dataclass
 class StairSightings:
-    """Per floor: (i, j, direction) -> [point count, highest stair point relative to the floor (m),
-    frames that saw it], with (i, j) the grid cell of `cell_m` and direction +1 for points above
-    the floor, −1 below it."""
+    """Per floor: (i, j, direction) -> [point count, highest stair point relative to the floor (m)], with
+    (i, j) the grid cell of `cell_m` and direction +1 for points above the floor, −1 below it."""
 
     config: StairSightingConfig = field(default_factory=StairSightingConfig)
     cells: dict[int, dict[tuple[int, int, int], list[float]]] = field(default_factory=dict)
@@ -92,10 +86,9 @@ class StairSightings:
         grid = self.cells.setdefault(floor_id, {})
         for i, j, direction, n, z in zip(cells_i.tolist(), cells_j.tolist(), directions.tolist(), counts.tolist(),
                                          top.tolist(), strict=True):
-            cell = grid.setdefault((i, j, direction), [0, z, 0])
+            cell = grid.setdefault((i, j, direction), [0, z])
             cell[0] += n
             cell[1] = max(cell[1], z)
-            cell[2] += 1
         return int(rise.size)
 
     def mark_visited(self, floor_id: int, xy_m: tuple[float, float]) -> None:
@@ -112,9 +105,9 @@ class StairSightings:
         if not grid:
             return None
         key = np.array(list(grid.keys()), float).reshape(-1, 3)
-        n, top, frames = np.array(list(grid.values()), float).reshape(-1, 3).T
+        n, top = np.array(list(grid.values()), float).reshape(-1, 2).T
         xy = (key[:, :2] + 0.5) * c.cell_m
-        ok = (n >= c.min_cell_points) & (frames >= c.min_cell_frames)
+        ok = n >= c.min_cell_points
         if done.size:
             near = np.hypot(xy[:, None, 0] - done[None, :, 0], xy[:, None, 1] - done[None, :, 1]).min(axis=1)
             ok &= near >= c.visited_radius_m

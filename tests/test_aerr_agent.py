@@ -144,7 +144,7 @@ def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
     assert agent._explore(ctx)[1] != "floor_budget_spent"
     seen = (float(ctx.xy[0]) + 3.0, float(ctx.xy[1]))
     cell = agent.stair_sightings.config.cell_m
-    agent.stair_sightings.cells[s.floor_id] = {(int(seen[0] // cell), int(seen[1] // cell), 1): [10, 0.3, 2]}
+    agent.stair_sightings.cells[s.floor_id] = {(int(seen[0] // cell), int(seen[1] // cell), 1): [10, 0.3]}
     assert agent._explore(ctx) == (None, "floor_budget_spent")  # detected stairs are worth a look
     agent._enter(Mode.REMINISCE, ctx)
     s.mode = Mode.REMINISCE
@@ -165,7 +165,7 @@ def test_the_head_of_a_flight_going_down_is_looked_at_tilted(world) -> None:
     agent.mapper.stairs = []
     head = (float(ctx.xy[0]) + 0.5, float(ctx.xy[1]))  # within reach: the visit ends here
     cell = agent.stair_sightings.config.cell_m
-    agent.stair_sightings.cells[s.floor_id] = {(int(head[0] // cell), int(head[1] // cell), -1): [10, -0.15, 2]}
+    agent.stair_sightings.cells[s.floor_id] = {(int(head[0] // cell), int(head[1] // cell), -1): [10, -0.15]}
     s.mode, s.budget_reminisce = Mode.REMINISCE, True
     s.reminisce_started = False
     agent._reminisce(ctx)
@@ -570,52 +570,3 @@ def test_a_climb_on_the_new_floor_ends_even_short_of_its_line(world) -> None:
     agent.mapper.stairs = [s.climb]
     events = [agent._climb(ctx)[1] for _ in range(agent.config.climb_level_max_steps + 1)]
     assert events[:-1] == [None] * agent.config.climb_level_max_steps and events[-1] == "new_floor"
-
-
-
-def test_a_reminisce_walk_without_progress_is_given_up(world) -> None:
-    agent, obs = _agent(world)
-    ctx = _ctx(agent, obs)
-    s = agent.state
-    s.path_cache = None
-    goal = ctx.xy + np.array([6.0, 0.0])
-    stalled = []
-    for _ in range(agent.config.visit_stall_steps + 2):  # the agent stands still
-        stalled.append(agent._visit_stalled(ctx, goal))
-        s.step += 1
-    assert not any(stalled[:-1]) and stalled[-1]
-    assert not agent._visit_stalled(ctx, goal + np.array([0.0, 3.0]))  # another place starts afresh
-    ctx.xy = ctx.xy + np.array([1.0, 0.0])  # 1 m nearer: progress
-    s.step += 1
-    assert not agent._visit_stalled(ctx, goal + np.array([0.0, 3.0]))
-    s.step += 10 * agent.config.visit_stall_steps  # that walk ended otherwise; much later, the same place again
-    assert not agent._visit_stalled(ctx, goal + np.array([0.0, 3.0]))
-
-
-def test_a_climb_blocked_past_its_last_tread_crosses_the_landing(world) -> None:
-    """Mid-flight (0.9 m above the floor), bumping past the last tread seen: the agent turns 90°
-    to the open side, crosses, and walks on back along the first flight (a U)."""
-    import dataclasses
-
-    agent, obs = _agent(world)
-    ctx = _ctx(agent, obs)
-    s = agent.state
-    x0, y0 = float(ctx.xy[0]), float(ctx.xy[1])
-    z0 = agent.mapper.floor_registry.get(s.floor_id).z_m
-    box = _stair_at(ctx.xy, s.floor_id, None)
-    treads = np.array([[x0 - 0.6, y0, z0 + 0.7], [x0 - 0.3, y0, z0 + 0.9]])  # +x is up the flight
-    s.climb = StairDetection(s.floor_id, None, box.footprint_xy_m, box.cells_ij, (x0 - 1.0, y0, z0), None,
-                             0.0, 0.0, 0.2, 0.3, 2, (z0, z0 + 0.9), 0.9, treads)
-    s.climb_from_floor, s.climb_steps, s.climb_pitch, s.climb_bumps = s.floor_id, 20, 0, 3
-    agent.mapper.stairs = [s.climb]
-    up = dataclasses.replace(obs.pose, xyz_world=(x0, y0, z0 + 0.9), yaw_rad=0.0)
-    open_depth = np.full_like(obs.depth_m, 3.0)
-    ctx = dataclasses.replace(ctx, observation=dataclasses.replace(obs, pose=up, depth_m=open_depth), yaw=0.0)
-    quarter = round(90.0 / agent.body.turn_angle_deg)
-    actions = [agent._climb(ctx)[0] for _ in range(quarter)]
-    assert actions == [Action.TURN_LEFT] * quarter and s.landing_stage == 1
-    actions = [agent._climb(ctx)[0] for _ in range(3)]  # open ahead: cross 0.75 m
-    assert actions == [Action.MOVE_FORWARD] * 3 and s.landing_stage == 3
-    agent._climb(ctx)  # still at the landing's height: a U, walk back along the first flight
-    assert s.landing_stage == 4 and s.climb_heading is not None and s.climb_heading[0] == pytest.approx(-1.0)
-

@@ -29,8 +29,6 @@ def test_the_goal_is_the_foot_of_the_flight() -> None:
     depth, mask = _side_face()
     sightings = StairSightings(StairSightingConfig(stride_px=1))
     assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=0.0) > 0
-    assert sightings.goal(0) is None  # one frame's detection: maybe a hallucination
-    sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=0.0)
     goal = sightings.goal(0)
     assert goal is not None and not goal.going_down
     assert goal.xy_m[0] == pytest.approx(2.0, abs=0.25) and goal.xy_m[1] == pytest.approx(-1.0, abs=0.3)
@@ -38,7 +36,7 @@ def test_the_goal_is_the_foot_of_the_flight() -> None:
 
 def test_the_goal_below_the_floor_is_the_head_of_the_flight() -> None:
     depth, mask = _side_face()
-    sightings = StairSightings(StairSightingConfig(stride_px=1, min_cell_frames=1))
+    sightings = StairSightings(StairSightingConfig(stride_px=1))
     assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=1.3) > 0  # the face is below this floor
     goal = sightings.goal(0)
     assert goal is not None and goal.going_down
@@ -47,7 +45,7 @@ def test_the_goal_below_the_floor_is_the_head_of_the_flight() -> None:
 
 def test_visited_and_avoided_places_are_skipped_and_visits_capped() -> None:
     depth, mask = _side_face()
-    config = StairSightingConfig(stride_px=1, max_visits=2, min_cell_frames=1)
+    config = StairSightingConfig(stride_px=1, max_visits=2)
     sightings = StairSightings(config)
     sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
     first = sightings.goal(0)
