@@ -131,6 +131,7 @@ TRANSITIONS: dict[tuple[Mode, str], Mode] = {
 
 _STAIR_SEARCH = ("stair_sighting", "stair_keypoint")  # stage-2 places of S_rem, visited then looked around
 
+_SWEEP = (Action.TURN_LEFT, Action.TURN_RIGHT, Action.TURN_RIGHT, Action.TURN_LEFT)  # one turn either side and back
 _CLIMB_OFFSETS_M = (0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45)  # sideways aim shifts on a blocked climb
 
 # Modes that side-step after a blocked MOVE_FORWARD (CLIMB and RECOVER handle contact themselves).
@@ -232,6 +233,12 @@ class _Step:
     hfov: float
     events: list[str] = field(default_factory=list)
     record: dict[str, Any] = field(default_factory=dict)
+
+
+def _bearing_rad(ctx: _Step, xy: NDArray[np.float64] | tuple[float, float]) -> float:
+    """Bearing of a world point from the agent's heading, in [−π, π) (rad; > 0 to the left)."""
+    bearing = math.atan2(xy[1] - ctx.xy[1], xy[0] - ctx.xy[0]) - ctx.yaw
+    return (bearing + math.pi) % (2 * math.pi) - math.pi
 
 
 class AerrAgent:
@@ -560,12 +567,10 @@ class AerrAgent:
 
     def _tilted_look(self, ctx: _Step, toward_xy: tuple[float, float]) -> list[Action]:
         """Turn to face `toward_xy`, LOOK_DOWN, sweep one turn either side, LOOK_UP."""
-        bearing = math.atan2(toward_xy[1] - ctx.xy[1], toward_xy[0] - ctx.xy[0]) - ctx.yaw
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        bearing = _bearing_rad(ctx, toward_xy)
         turns = round(abs(bearing) / math.radians(self.body.turn_angle_deg))
         turn = Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT
-        sweep = [Action.TURN_LEFT, Action.TURN_RIGHT, Action.TURN_RIGHT, Action.TURN_LEFT]
-        return [turn] * turns + [Action.LOOK_DOWN, *sweep, Action.LOOK_UP]
+        return [turn] * turns + [Action.LOOK_DOWN, *_SWEEP, Action.LOOK_UP]
 
     def _choose(self, ctx: _Step, frontiers: list[Frontier]) -> FrontierChoice | None:
         """Fast thinking (argmax J), the baselines' rules, or slow thinking at a doorframe."""
@@ -717,11 +722,10 @@ class AerrAgent:
                 if s.inspect_unreachable >= 2:
                     return self._inspected(layers)
                 return Action.TURN_LEFT, None
-        bearing = math.atan2(goal[1] - ctx.xy[1], goal[0] - ctx.xy[0]) - ctx.yaw
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        bearing = _bearing_rad(ctx, goal)
         if abs(bearing) > 0.5 * math.radians(self.body.turn_angle_deg):
             return (Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT), None
-        s.inspect_queue = [Action.TURN_LEFT, Action.TURN_RIGHT, Action.TURN_RIGHT, Action.TURN_LEFT]
+        s.inspect_queue = list(_SWEEP)
         s.inspect_spots.append((float(ctx.xy[0]), float(ctx.xy[1])))
         s.inspect_looked = True
         return Action.LOOK_DOWN, None
@@ -884,9 +888,8 @@ class AerrAgent:
         none is known yet, the walkable cell nearest the object's nearest point (unknown counts as
         free); aiming at that point from wherever the agent stands can swap sides of a wall."""
         s, c, layers = self.state, self.config, ctx.layers
-        nearest = target.points_world[np.argmin(np.linalg.norm(target.points_world[:, :2] - ctx.xy, axis=1)), :2]
         if layers is None:
-            return nearest
+            return self._nearest_point(target, ctx.xy)
         if s.approach is not None and s.step - s.approach[0] < c.replan_every_steps:
             return np.array(s.approach[1])
         known = traversable_mask(layers, allow_unknown=False, stairs=False)
@@ -908,8 +911,14 @@ class AerrAgent:
                     xy = self._nearest_in_sight(layers, target, d, (i0, j0))
                     s.approach = (s.step, (float(xy[0]), float(xy[1])))
                     return xy
+        nearest = self._nearest_point(target, ctx.xy)
         snapped = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, nearest, 1.0)
         return snapped if snapped is not None else nearest
+
+    @staticmethod
+    def _nearest_point(target: TargetCandidate, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The object's point nearest `xy` (world xy, m)."""
+        return target.points_world[np.argmin(np.linalg.norm(target.points_world[:, :2] - xy, axis=1)), :2]
 
     @staticmethod
     def _nearest_in_sight(layers: FloorLayers, target: TargetCandidate, distance_m: NDArray[np.float64],
@@ -917,10 +926,9 @@ class AerrAgent:
         """The cell of least finite `distance_m` (a window at `origin_ij`) whose straight line to the
         object's nearest point crosses no obstacle but the object's own cells (a view point sees its
         object; one behind a wall does not); the least-distance cell if none does."""
-        obj = np.zeros(layers.frame.shape, np.uint8)
+        width = layers.frame.shape[1]
         oi, oj, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
-        obj[oi[inside], oj[inside]] = 1
-        walls = layers.obstacle & ~obj.astype(bool)
+        object_cells = np.unique(oi[inside] * width + oj[inside])
         finite = np.flatnonzero(np.isfinite(distance_m))
         order = finite[np.argsort(distance_m.ravel()[finite], kind="stable")]
         cells = np.column_stack(np.unravel_index(order, distance_m.shape)) + np.array(origin_ij)
@@ -931,8 +939,9 @@ class AerrAgent:
         t = np.linspace(0.0, 1.0, steps)[None, :, None]
         samples = (xy[:, None, :] + t * (nearest - xy)[:, None, :]).reshape(-1, 2)
         si, sj, ok = layers.frame.ij_from_xy(samples)
-        hit = np.zeros(len(samples), bool)
-        hit[ok] = walls[si[ok], sj[ok]]
+        hit = np.zeros(len(samples), bool)  # an obstacle cell that is not the object's
+        hit[ok] = ((layers.obstacle_counts[si[ok], sj[ok]] >= layers.config.min_obstacle_points)
+                   & ~np.isin(si[ok] * width + sj[ok], object_cells))
         clear = ~hit.reshape(len(xy), steps).any(axis=1)
         return xy[int(np.argmax(clear))] if clear.any() else xy[0]
 
@@ -1199,8 +1208,7 @@ class AerrAgent:
         along = along / max(float(np.linalg.norm(along)), 1e-9)
         offset = _CLIMB_OFFSETS_M[s.climb_bumps % len(_CLIMB_OFFSETS_M)]
         aim = aim + offset * np.array([-along[1], along[0]])
-        bearing = math.atan2(aim[1] - ctx.xy[1], aim[0] - ctx.xy[0]) - ctx.yaw
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        bearing = _bearing_rad(ctx, aim)
         half_turn = 0.5 * math.radians(self.body.turn_angle_deg)
         if abs(bearing) > half_turn:
             return (Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT), None

@@ -132,6 +132,13 @@ def test_floor_budget_sends_the_agent_to_known_stairs(world) -> None:
     _covers(Mode.EXPLORE, "floor_budget_spent")
 
 
+def _put_sighting(agent: AerrAgent, xy: tuple[float, float], direction: int, top_m: float) -> float:
+    """This floor's only stair sighting: a cell at `xy` (10 points, highest `top_m`); returns the cell size."""
+    cell = agent.stair_sightings.config.cell_m
+    agent.stair_sightings.cells[agent.state.floor_id] = {(int(xy[0] // cell), int(xy[1] // cell), direction): [10, top_m]}
+    return cell
+
+
 def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
     agent, obs = _agent(world)
     obs = _warm(agent, world[1], obs, 14)
@@ -143,8 +150,7 @@ def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
     s.floor_explore_steps[s.floor_id] = agent.config.floor_budget_steps
     assert agent._explore(ctx)[1] != "floor_budget_spent"
     seen = (float(ctx.xy[0]) + 3.0, float(ctx.xy[1]))
-    cell = agent.stair_sightings.config.cell_m
-    agent.stair_sightings.cells[s.floor_id] = {(int(seen[0] // cell), int(seen[1] // cell), 1): [10, 0.3]}
+    cell = _put_sighting(agent, seen, 1, 0.3)
     assert agent._explore(ctx) == (None, "floor_budget_spent")  # detected stairs are worth a look
     agent._enter(Mode.REMINISCE, ctx)
     s.mode = Mode.REMINISCE
@@ -164,8 +170,7 @@ def test_the_head_of_a_flight_going_down_is_looked_at_tilted(world) -> None:
     s = agent.state
     agent.mapper.stairs = []
     head = (float(ctx.xy[0]) + 0.5, float(ctx.xy[1]))  # within reach: the visit ends here
-    cell = agent.stair_sightings.config.cell_m
-    agent.stair_sightings.cells[s.floor_id] = {(int(head[0] // cell), int(head[1] // cell), -1): [10, -0.15]}
+    _put_sighting(agent, head, -1, -0.15)
     s.mode, s.budget_reminisce = Mode.REMINISCE, True
     s.reminisce_started = False
     agent._reminisce(ctx)
