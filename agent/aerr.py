@@ -205,6 +205,7 @@ class AgentState:
     stairs_near_steps: int = 0
     bump_queue: list[Action] = field(default_factory=list)
     path_cache: _PathCache | None = None
+    pinches: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> passages the follower refused (xy m)
     goal_chosen_step: int = -10_000
     bumps: int = 0
     bumped_headings: set[int] = field(default_factory=set)  # heading indices (turn steps) that bumped here
@@ -392,9 +393,12 @@ class AerrAgent:
             return None
         stairs = self._may_take_stairs()
         traversable = traversable_mask(layers, allow_unknown=allow_unknown, stairs=stairs)
-        path = self._cached_path(ctx, traversable, goal_xy, allow_unknown)
+        unpinched = self._without_pinches(layers, traversable)
+        path = self._cached_path(ctx, unpinched, goal_xy, allow_unknown)
         if path is None:
-            path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
+            path = shortest_path(unpinched, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
+            if path is None and unpinched is not traversable:  # a refused passage is the only way: try it
+                path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
             self.state.path_cache = None if path is None else _PathCache(path, (float(goal_xy[0]), float(goal_xy[1])),
                                                                          allow_unknown, self.state.step)
         if path is None:
@@ -405,13 +409,15 @@ class AerrAgent:
             return None
         if decision.action is None:
             # Blocked: the path hugs an obstacle closer than the follower's clearance. Plan again
-            # with that clearance; failing that, side-step toward the freest heading (counted as
-            # a bump). Turning on the spot would not help: the follower's headings do not depend
-            # on the yaw.
+            # with that clearance and remember the passage refused (later plans avoid it: a plain
+            # plan back through it, next step, turned the agent round and round); failing that,
+            # side-step toward the freest heading (counted as a bump). Turning on the spot would
+            # not help: the follower's headings do not depend on the yaw.
             margin = self.follower.config.clearance_margin_m + layers.frame.cell_m
-            wide = shortest_path(traversable_mask(layers, allow_unknown, margin_m=margin, stairs=stairs), layers.frame,
-                                 ctx.xy, goal_xy, snap_m=0.6)
+            wide_mask = traversable_mask(layers, allow_unknown, margin_m=margin, stairs=stairs)
+            wide = shortest_path(wide_mask, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
             if wide is not None:
+                self._remember_pinch(ctx, path, wide_mask)
                 self.state.path_cache = _PathCache(wide, (float(goal_xy[0]), float(goal_xy[1])), allow_unknown, self.state.step)
                 decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, wide)
                 if decision.status == "reached":
@@ -424,6 +430,34 @@ class AerrAgent:
                 queue.clear()  # RECOVER watches its own progress: one turn at a time
             return first
         return decision.action
+
+    def _remember_pinch(self, ctx: _Step, path: NDArray[np.float64], wide_mask: NDArray[np.bool_]) -> None:
+        """Note where a refused path first leaves the follower's clearance (`wide_mask`), within
+        `pinch_lookahead_m` ahead of the agent and past its own cell."""
+        layers = ctx.layers
+        assert layers is not None
+        d = np.linalg.norm(path - ctx.xy, axis=1)
+        ahead = path[(d > layers.frame.cell_m * 1.5) & (d <= self.config.pinch_lookahead_m)]
+        if len(ahead) == 0:
+            return
+        i, j, inside = layers.frame.ij_from_xy(ahead)
+        narrow = inside & ~wide_mask[np.clip(i, 0, layers.frame.shape[0] - 1), np.clip(j, 0, layers.frame.shape[1] - 1)]
+        if narrow.any():
+            xy = ahead[int(np.argmax(narrow))]
+            self.state.pinches.setdefault(self.state.floor_id or 0, []).append((float(xy[0]), float(xy[1])))
+
+    def _without_pinches(self, layers: FloorLayers, traversable: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """`traversable` with a disc of `pinch_radius_m` cleared at each refused passage of the
+        floor (the same array when there is none)."""
+        pinches = self.state.pinches.get(self.state.floor_id or 0)
+        if not pinches:
+            return traversable
+        refused = np.zeros(layers.frame.shape, np.uint8)
+        r = max(1, round(self.config.pinch_radius_m / layers.frame.cell_m))
+        i, j, inside = layers.frame.ij_from_xy(np.array(pinches))
+        for ii, jj in zip(i[inside], j[inside], strict=True):
+            cv2.circle(refused, (int(jj), int(ii)), r, 1, -1)  # cv2 points are (col, row)
+        return traversable & ~refused.astype(bool)
 
     def _may_take_stairs(self) -> bool:
         """Paths cross a flight's cells only on the way to a staircase (S_rem) or up it (CLIMB): a
@@ -884,7 +918,7 @@ class AerrAgent:
 
     def _approach_goal(self, ctx: _Step, target: TargetCandidate) -> NDArray[np.float64]:
         """Where to walk to reach a target: the walkable cell of the known map within STOP reach of
-        the object that is geodesically nearest the agent (kept `replan_every_steps` steps). When
+        the object (less the follower's goal tolerance) that is geodesically nearest the agent (kept `replan_every_steps` steps). When
         none is known yet, the walkable cell nearest the object's nearest point (unknown counts as
         free); aiming at that point from wherever the agent stands can swap sides of a wall."""
         s, c, layers = self.state, self.config, ctx.layers
@@ -893,7 +927,10 @@ class AerrAgent:
         if s.approach is not None and s.step - s.approach[0] < c.replan_every_steps:
             return np.array(s.approach[1])
         known = traversable_mask(layers, allow_unknown=False, stairs=False)
-        reach = max(1, int((c.stop_radius_m - layers.frame.cell_m) / layers.frame.cell_m))
+        # Cells this close to the object: the follower's arrival (within its goal tolerance) is
+        # then within STOP reach; a ring at the full reach left STOPs a few cm outside it.
+        reach_m = c.stop_radius_m - self.follower.config.goal_tolerance_m - layers.frame.cell_m
+        reach = max(1, int(reach_m / layers.frame.cell_m))
         i, j, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
         if inside.any():
             i0, j0 = max(0, int(i[inside].min()) - reach), max(0, int(j[inside].min()) - reach)

@@ -126,6 +126,17 @@ class AerrConfig(BaseModel):
         description="Steps a frontier choice and its path are kept before J(f) and the path are computed again "
                     "(1 = every step, as VLFM; 4 steps move the agent at most 1 m, a fraction of the 5 m view).",
     )
+    pinch_lookahead_m: float = Field(
+        default=1.0, gt=0,
+        description="A path the follower refuses (too little clearance) marks its first too-narrow point within "
+                    "this distance ahead as a refused passage of the floor (m).",
+    )
+    pinch_radius_m: float = Field(
+        default=0.15, gt=0,
+        description="Radius of the disc later paths avoid around a refused passage (m); they still go through "
+                    "it when it is the only way. It covers the planner's width of a passage the follower's "
+                    "clearance (radius + margin + a cell) closes.",
+    )
     K_max: int = Field(default=500, ge=1, description="Step budget; STOP is issued at the last step.")
     search_radius_m: float = Field(default=25.0, gt=0, description="Geodesic search radius for frontier distances (m).")
 

@@ -544,7 +544,8 @@ def test_a_target_behind_a_wall_is_approached_from_its_own_side(world) -> None:
     agent.state.step, agent.state.approach = 50, None
     goal = agent._approach_goal(ctx, tv)
     assert goal[0] > 5.0 + agent.body.radius_m  # the tv's side of the wall, through the door
-    assert tv.distance_xy_m(goal) <= agent.config.stop_radius_m
+    # within STOP reach once the follower arrives (within its goal tolerance of the cell)
+    assert tv.distance_xy_m(goal) + agent.follower.config.goal_tolerance_m <= agent.config.stop_radius_m
     ctx.xy = np.array([4.5, 3.5])
     assert np.allclose(agent._approach_goal(ctx, tv), goal)  # kept while the choice is fresh
 
@@ -575,3 +576,59 @@ def test_a_climb_on_the_new_floor_ends_even_short_of_its_line(world) -> None:
     agent.mapper.stairs = [s.climb]
     events = [agent._climb(ctx)[1] for _ in range(agent.config.climb_level_max_steps + 1)]
     assert events[:-1] == [None] * agent.config.climb_level_max_steps and events[-1] == "new_floor"
+
+
+def test_a_passage_the_follower_refused_is_avoided_while_another_way_exists(world) -> None:
+    """A gap the planner allows but the follower's clearance refuses: the wide path is taken and
+    the gap remembered, so the next plan does not lead back into it (which had turned the agent
+    round and round between two cells); with no other way the gap is still tried."""
+    from aerrnav.agent.aerr import _Step
+    from aerrnav.mapping3d.doors import DoorConfig
+    from aerrnav.mapping3d.grid import GridFrame
+    from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
+    from aerrnav.planning.follower import FollowerDecision
+    from aerrnav.planning.paths import traversable_mask
+
+    agent, obs = _agent(world)
+    agent.state.mode, agent.state.floor_id = Mode.EXPLORE, 0
+    frame = GridFrame.centred(np.array([2.0, 0.0]), 8.0, 0.05)
+    layers = FloorLayers(0, 0.0, frame, LayerConfig(), DoorConfig())
+    layers.explored[:] = True
+
+    def wall(x0, x1, y0, y1) -> None:
+        xs, ys = np.meshgrid(np.arange(x0, x1, 0.025), np.arange(y0, y1, 0.025))
+        i, j, _ = frame.ij_from_xy(np.stack([xs.ravel(), ys.ravel()], 1))
+        layers.obstacle_counts[i, j] = 100
+        layers._changed()
+
+    wall(1.95, 2.05, -4.0, -0.25)  # a wall at x = 2 with a 0.5 m gap at y = 0 ...
+    wall(1.95, 2.05, 0.25, 1.2)  # ... and a 1 m opening at y = 1.2–2.2
+    wall(1.95, 2.05, 2.2, 4.0)
+    gap = np.array([2.0, 0.0])
+    i, j, _ = frame.ij_from_xy(gap[None])
+    assert traversable_mask(layers, True)[i[0], j[0]], "the planner passes the gap"
+    assert not traversable_mask(layers, True, margin_m=0.09)[i[0], j[0]], "the follower's clearance does not"
+
+    real_step = agent.follower.step
+
+    def refuse_the_gap(blocked, frame_, pose, yaw, path, depth=None):
+        if np.linalg.norm(np.asarray(path) - gap, axis=1).min() < 0.3:
+            return FollowerDecision(None, "blocked", None, np.asarray(path))
+        return real_step(blocked, frame_, pose, yaw, path)
+
+    agent.follower.step = refuse_the_gap  # type: ignore[method-assign]
+    ctx = _Step(obs, np.array([1.0, 0.0]), 0.0, layers, math.radians(79))
+    goal = np.array([3.0, 0.0])
+    assert agent._move_to(ctx, goal) in (Action.TURN_LEFT, Action.TURN_RIGHT, Action.MOVE_FORWARD)
+    assert agent.state.bumps == 0, "the wide path was followed, no side-step"
+    assert min(math.dist(p, gap) for p in agent.state.pinches[0]) < 0.3
+
+    agent.state.path_cache = None  # a fresh plan (after replan_every_steps)
+    agent._move_to(ctx, goal)
+    assert np.linalg.norm(agent.state.path_cache.path_xy - gap, axis=1).min() > 0.3, "it keeps to the wide way"
+
+    wall(1.95, 2.05, 1.2, 2.2)  # the opening closes: the refused gap is the only way
+    agent.state.path_cache = None
+    agent.follower.step = real_step  # type: ignore[method-assign]
+    agent._move_to(ctx, goal)
+    assert np.linalg.norm(agent.state.path_cache.path_xy - gap, axis=1).min() < 0.1
