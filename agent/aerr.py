@@ -208,6 +208,7 @@ class AgentState:
     pinches: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> passages the follower refused (xy m)
     goal_chosen_step: int = -10_000
     bumps: int = 0
+    bump_xy: tuple[float, float] | None = None  # where the current count of bumps began (m)
     bumped_headings: set[int] = field(default_factory=set)  # heading indices (turn steps) that bumped here
     errors: int = 0
     records: list[StepRecord] = field(default_factory=list)
@@ -307,8 +308,9 @@ class AerrAgent:
         ctx = _Step(obs, xy, pose.yaw_rad, layers, hfov_rad_from_K(obs.K, obs.depth_m.shape[1]))
         bumped = obs.collided and layers is not None and s.records and s.records[-1].action == Action.MOVE_FORWARD.name
         if not obs.collided and s.records and s.records[-1].action == Action.MOVE_FORWARD.name:
-            s.bumps = 0
             s.bumped_headings.clear()
+            if s.bump_xy is None or math.dist(s.bump_xy, xy) > self.config.bump_area_m:
+                s.bumps, s.bump_xy = 0, None  # away from where the bumps began: a new count
         if bumped and layers is not None and s.mode in _BUMP_MODES:
             # A blocked step (a door jamb the map placed a few cm off, a low or thin object, a
             # ledge): mark the contact point (one cell at the body's front: paths keep a radius
@@ -316,9 +318,6 @@ class AerrAgent:
             ahead = self.body.radius_m + 0.5 * layers.frame.cell_m
             layers.add_contact(xy + ahead * np.array([math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)]))
             self._begin_side_step(ctx)
-            if s.bumps > self.config.max_bumps_per_goal:  # the map cannot see what blocks: give the goal up
-                self._give_up_goal()
-                s.bumps = 0
         if s.mode in _BUMP_MODES and not s.bump_queue and self._turning_in_place():
             # Turns that cancel out with no step forward: the goal cannot be approached from here.
             self._begin_side_step(ctx)
@@ -408,16 +407,17 @@ class AerrAgent:
         if decision.status == "reached":
             return None
         if decision.action is None:
-            # Blocked: the path hugs an obstacle closer than the follower's clearance. Plan again
-            # with that clearance and remember the passage refused (later plans avoid it: a plain
-            # plan back through it, next step, turned the agent round and round); failing that,
-            # side-step toward the freest heading (counted as a bump). Turning on the spot would
-            # not help: the follower's headings do not depend on the yaw.
+            # Blocked: the path hugs an obstacle closer than the follower's clearance (often along
+            # an unknown side of a seen obstacle). Remember the passage refused: later plans avoid
+            # it while another way exists (a plain plan back into it turned the agent round and
+            # round). Plan again with that clearance; failing that, side-step toward the freest
+            # heading (counted as a bump). Turning on the spot would not help: the follower's
+            # headings do not depend on the yaw.
             margin = self.follower.config.clearance_margin_m + layers.frame.cell_m
             wide_mask = traversable_mask(layers, allow_unknown, margin_m=margin, stairs=stairs)
+            self._remember_pinch(ctx, path, wide_mask)
             wide = shortest_path(wide_mask, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
             if wide is not None:
-                self._remember_pinch(ctx, path, wide_mask)
                 self.state.path_cache = _PathCache(wide, (float(goal_xy[0]), float(goal_xy[1])), allow_unknown, self.state.step)
                 decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, wide)
                 if decision.status == "reached":
@@ -836,11 +836,18 @@ class AerrAgent:
         return near_recovery_actions(layers, ctx.xy, ctx.yaw, goal, self.config.recovery, self.body)
 
     def _begin_side_step(self, ctx: _Step) -> None:
-        """Count a bump, queue the side-step for it and forget the path that led into it."""
+        """Count a bump, queue the side-step for it and forget the path that led into it. Too many
+        bumps around one spot (`bump_area_m`; the side-steps' own moves do not end the count: a
+        path back into the spot had kept the agent there for 130 steps) give the goal up."""
         s = self.state
         s.bumps += 1
+        if s.bump_xy is None:
+            s.bump_xy = (float(ctx.xy[0]), float(ctx.xy[1]))
         s.bump_queue = self._side_step(ctx, s.bumps)
         s.path_cache = None
+        if s.bumps > self.config.max_bumps_per_goal:  # the map cannot see what blocks: give the goal up
+            self._give_up_goal()
+            s.bumps, s.bump_xy = 0, None
 
     def _side_step(self, ctx: _Step, bumps: int) -> list[Action]:
         """Turn toward the freest heading not yet bumped at this spot and step.

@@ -64,7 +64,14 @@ class AerrConfig(BaseModel):
     max_steps_per_goal: int = Field(default=80, ge=1, description="Steps toward one frontier before it is dropped.")
     max_frontier_failures: int = Field(default=2, ge=1, description="Recoveries on one frontier before it is dropped.")
     max_bumps_per_goal: int = Field(
-        default=6, ge=1, description="Bumps in a row (side-steps between) before the current goal is given up."
+        default=6, ge=1,
+        description="Bumps (blocked steps, and paths the follower refused) around one spot before the current "
+                    "goal is given up.",
+    )
+    bump_area_m: float = Field(
+        default=0.5, gt=0,
+        description="A forward step ending farther than this from where the bumps began starts a new count (m); "
+                    "two side-step lengths, so side-stepping back and forth stays one count.",
     )
     dropped_radius_m: float = Field(default=0.4, gt=0, description="Frontiers this close to a dropped one stay dropped (m).")
     slow_thinking_cooldown_steps: int = Field(

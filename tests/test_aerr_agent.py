@@ -632,3 +632,38 @@ def test_a_passage_the_follower_refused_is_avoided_while_another_way_exists(worl
     agent.follower.step = real_step  # type: ignore[method-assign]
     agent._move_to(ctx, goal)
     assert np.linalg.norm(agent.state.path_cache.path_xy - gap, axis=1).min() < 0.1
+
+
+def test_bumps_around_one_spot_add_up_and_give_the_goal_up(world) -> None:
+    """Side-steps' own moves do not end the count; a step away from the spot does; too many
+    bumps around one spot drop the frontier."""
+    import dataclasses
+
+    from aerrnav.datasets.env import Pose
+    from aerrnav.planning.objective import FrontierChoice
+
+    agent, obs = _agent(world)
+    s, c = agent.state, agent.config
+    ctx = _ctx(agent, obs)
+    s.mode, s.goal = Mode.EXPLORE, FrontierChoice(0, (float(ctx.xy[0]) + 3.0, float(ctx.xy[1])), 0.0, False)
+    for _ in range(3):
+        agent._begin_side_step(ctx)
+    assert s.bumps == 3 and s.bump_xy == (float(ctx.xy[0]), float(ctx.xy[1]))
+
+    def stepped_to(dx_m: float):
+        s.bump_queue.clear()
+        s.records[-1].action = Action.MOVE_FORWARD.name
+        x, y, z = obs.pose.xyz_world
+        agent.act(dataclasses.replace(obs, pose=Pose((x + dx_m, y, z), obs.pose.yaw_rad), collided=False))
+
+    stepped_to(0.25)  # a side-step's move: still the same spot
+    assert s.bumps >= 3
+    stepped_to(c.bump_area_m + 0.2)
+    assert s.bumps <= 1 and (s.bumps == 0) == (s.bump_xy is None)
+
+    s.bumps, s.bump_xy = 0, None
+    s.goal = FrontierChoice(0, (float(ctx.xy[0]) + 3.0, float(ctx.xy[1])), 0.0, False)
+    goal = s.goal.xy_m
+    for _ in range(c.max_bumps_per_goal + 1):
+        agent._begin_side_step(ctx)
+    assert s.goal is None and goal in s.dropped_xy[s.floor_id] and s.bumps == 0
