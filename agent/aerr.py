@@ -209,6 +209,7 @@ class AgentState:
     goal_chosen_step: int = -10_000
     bumps: int = 0
     bump_xy: tuple[float, float] | None = None  # where the current count of bumps began (m)
+    contacts_cleared: int = 0  # times the bump contacts were forgotten for want of any path
     bumped_headings: set[int] = field(default_factory=set)  # heading indices (turn steps) that bumped here
     errors: int = 0
     records: list[StepRecord] = field(default_factory=list)
@@ -397,6 +398,13 @@ class AerrAgent:
         if path is None:
             path = shortest_path(unpinched, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
             if path is None and unpinched is not traversable:  # a refused passage is the only way: try it
+                path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
+            if path is None and layers.contact_counts:
+                # Bump contacts can seal the doorway the agent stands in: forget them (a real
+                # obstacle is bumped, and marked, again) and plan once more.
+                log.info("step %d: no path; %d contact cells cleared", self.state.step, layers.clear_contacts())
+                self.state.contacts_cleared += 1
+                traversable = traversable_mask(layers, allow_unknown=allow_unknown, stairs=stairs)
                 path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
             self.state.path_cache = None if path is None else _PathCache(path, (float(goal_xy[0]), float(goal_xy[1])),
                                                                          allow_unknown, self.state.step)
@@ -904,7 +912,7 @@ class AerrAgent:
             return None, "target_rejected"
         s.navigate_steps += 1
         ctx.record["frontier_xy"] = tuple(float(v) for v in target.center_xyz[:2])
-        if target.distance_xy_m(ctx.xy) <= c.stop_radius_m:
+        if target.distance_xy_m(ctx.xy) <= c.stop_radius_m and target.faces(ctx.xy, c.approach_side_max_deg)[0]:
             return None, "reached"
         if s.navigate_steps > c.navigate_max_steps:
             self.targets.reject(target)
@@ -925,7 +933,8 @@ class AerrAgent:
 
     def _approach_goal(self, ctx: _Step, target: TargetCandidate) -> NDArray[np.float64]:
         """Where to walk to reach a target: the walkable cell of the known map within STOP reach of
-        the object (less the follower's goal tolerance) that is geodesically nearest the agent (kept `replan_every_steps` steps). When
+        the object (less the follower's goal tolerance), on a side it was seen from, that is
+        geodesically nearest the agent (kept `replan_every_steps` steps). When
         none is known yet, the walkable cell nearest the object's nearest point (unknown counts as
         free); aiming at that point from wherever the agent stands can swap sides of a wall."""
         s, c, layers = self.state, self.config, ctx.layers
@@ -934,30 +943,47 @@ class AerrAgent:
         if s.approach is not None and s.step - s.approach[0] < c.replan_every_steps:
             return np.array(s.approach[1])
         known = traversable_mask(layers, allow_unknown=False, stairs=False)
-        # Cells this close to the object: the follower's arrival (within its goal tolerance) is
-        # then within STOP reach; a ring at the full reach left STOPs a few cm outside it.
-        reach_m = c.stop_radius_m - self.follower.config.goal_tolerance_m - layers.frame.cell_m
-        reach = max(1, int(reach_m / layers.frame.cell_m))
-        i, j, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
-        if inside.any():
-            i0, j0 = max(0, int(i[inside].min()) - reach), max(0, int(j[inside].min()) - reach)
-            i1 = min(layers.frame.shape[0], int(i[inside].max()) + reach + 1)
-            j1 = min(layers.frame.shape[1], int(j[inside].max()) + reach + 1)
-            ring = np.zeros((i1 - i0, j1 - j0), np.uint8)
-            ring[i[inside] - i0, j[inside] - j0] = 1
-            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
-            ring = cv2.dilate(ring, kernel).astype(bool) & known[i0:i1, j0:j1]
-            start = nearest_traversable(known, layers.frame, ctx.xy, 0.6)
-            if ring.any() and start is not None:
-                field_ = distance_field(known, layers.frame, start, c.search_radius_m)
-                d = np.where(ring, field_.dist_m[i0:i1, j0:j1], np.inf)
-                if np.isfinite(d).any():
-                    xy = self._nearest_in_sight(layers, target, d, (i0, j0))
-                    s.approach = (s.step, (float(xy[0]), float(xy[1])))
-                    return xy
+        start = nearest_traversable(known, layers.frame, ctx.xy, 0.6)
+        inside = layers.frame.ij_from_xy(target.points_world[:, :2])[2]
+        if inside.any() and start is not None:
+            field_ = distance_field(known, layers.frame, start, c.search_radius_m)
+            # Cells within STOP reach less the follower's goal tolerance (its arrival is then within
+            # STOP reach: a ring at the full reach left STOPs a few cm outside the view points), else
+            # within the full reach (a TV on a deep cabinet); on a side it was seen from if any.
+            near_m = c.stop_radius_m - self.follower.config.goal_tolerance_m - layers.frame.cell_m
+            far_m = c.stop_radius_m - layers.frame.cell_m
+            for facing_only, reach_m in ((True, near_m), (True, far_m), (False, near_m), (False, far_m)):
+                found = self._approach_cell(layers, target, known, field_.dist_m, reach_m, facing_only)
+                if found is not None:
+                    s.approach = (s.step, (float(found[0]), float(found[1])))
+                    return found
         nearest = self._nearest_point(target, ctx.xy)
         snapped = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, nearest, 1.0)
         return snapped if snapped is not None else nearest
+
+    def _approach_cell(self, layers: FloorLayers, target: TargetCandidate, known: NDArray[np.bool_],
+                       dist_m: NDArray[np.float64], reach_m: float, facing_only: bool) -> NDArray[np.float64] | None:
+        """The approach cell (world xy m) among known walkable cells within `reach_m` of the object's
+        points, reached by `dist_m` (geodesic from the agent) and, with `facing_only`, on a side the
+        object was seen from; None when there is none."""
+        reach = max(1, int(reach_m / layers.frame.cell_m))
+        i, j, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
+        i0, j0 = max(0, int(i[inside].min()) - reach), max(0, int(j[inside].min()) - reach)
+        i1 = min(layers.frame.shape[0], int(i[inside].max()) + reach + 1)
+        j1 = min(layers.frame.shape[1], int(j[inside].max()) + reach + 1)
+        ring = np.zeros((i1 - i0, j1 - j0), np.uint8)
+        ring[i[inside] - i0, j[inside] - j0] = 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+        d = np.where(cv2.dilate(ring, kernel).astype(bool) & known[i0:i1, j0:j1], dist_m[i0:i1, j0:j1], np.inf)
+        ri, rj = np.nonzero(np.isfinite(d))
+        if len(ri) == 0:
+            return None
+        if facing_only:
+            facing = target.faces(layers.frame.xy_from_ij(ri + i0, rj + j0).reshape(-1, 2), self.config.approach_side_max_deg)
+            if not facing.any():
+                return None
+            d[ri[~facing], rj[~facing]] = np.inf
+        return self._nearest_in_sight(layers, target, d, (i0, j0))
 
     @staticmethod
     def _nearest_point(target: TargetCandidate, xy: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -60,6 +60,12 @@ class AerrConfig(BaseModel):
         default=0.75, gt=0,
         description="STOP this close (horizontal) to the target's nearest point; view points lie within 1.0 m.",
     )
+    approach_side_max_deg: float = Field(
+        default=60.0, gt=0, le=180,
+        description="A target is approached, and STOP called, only from within this angle (about its centre) of "
+                    "a camera that detected it, while such a cell is walkable: its seen side. A TV against a "
+                    "wall was approached from behind the wall (unmapped behind it) at 89° off the cameras.",
+    )
     frontier_reached_m: float = Field(default=0.5, gt=0, description="A frontier goal this close is reached (m).")
     max_steps_per_goal: int = Field(default=80, ge=1, description="Steps toward one frontier before it is dropped.")
     max_frontier_failures: int = Field(default=2, ge=1, description="Recoveries on one frontier before it is dropped.")

@@ -14,6 +14,7 @@ kept as rejected so it is not chased again.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,21 @@ class TargetCandidate:
     score: float = 0.0
     looks: set[int] = field(default_factory=set)  # frames whose view held the candidate (detected or not)
     rejected: bool = False
+    seen_from_xy: list[tuple[float, float]] = field(default_factory=list)  # camera xy (m) of the detections
+
+    def faces(self, xy: NDArray[np.float64], max_angle_deg: float) -> NDArray[np.bool_]:
+        """Whether each (N, 2) world point (m) lies on a side of the object it was detected from:
+        the direction from the object's centre to the point is within `max_angle_deg` of that to
+        one of the detecting cameras. The seen surface faces them; a point behind the object (past
+        a wall it stands against, unmapped behind it) does not see it. All True with no cameras."""
+        q = np.asarray(xy, float).reshape(-1, 2)
+        if not self.seen_from_xy:
+            return np.ones(len(q), bool)
+        c = self.center_xyz[:2]
+        to_q = (q - c) / np.maximum(np.linalg.norm(q - c, axis=1, keepdims=True), 1e-9)
+        cams = np.array(self.seen_from_xy) - c
+        to_cams = cams / np.maximum(np.linalg.norm(cams, axis=1, keepdims=True), 1e-9)
+        return (to_q @ to_cams.T >= math.cos(math.radians(max_angle_deg))).any(axis=1)
 
     @property
     def center_xyz(self) -> NDArray[np.float64]:
@@ -87,14 +103,16 @@ class TargetMemory:
         stride = max(1, pts.shape[0] // self.config.max_points)
         pts = pts[::stride]
         centre = pts.mean(axis=0)
+        camera_xy = (float(T_world_cam[0, 3]), float(T_world_cam[1, 3]))
         for candidate in self.candidates:
             if candidate.category == category and np.linalg.norm(candidate.center_xyz - centre) <= self.config.merge_radius_m:
                 merged = np.vstack([candidate.points_world, pts])
                 candidate.points_world = merged[:: max(1, merged.shape[0] // self.config.max_points)]
                 candidate.views.add(step)
                 candidate.score = max(candidate.score, score)
+                candidate.seen_from_xy.append(camera_xy)
                 return candidate
-        candidate = TargetCandidate(len(self.candidates), category, pts, floor_id, {step}, score)
+        candidate = TargetCandidate(len(self.candidates), category, pts, floor_id, {step}, score, seen_from_xy=[camera_xy])
         self.candidates.append(candidate)
         return candidate
 

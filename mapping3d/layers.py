@@ -64,6 +64,7 @@ class FloorLayers:
     value: NDArray[np.float32] = field(init=False)  # M_val: semantic value (planning/)
     confidence: NDArray[np.float32] = field(init=False)  # M_val: its fusion confidence
     keypoints: list[Any] = field(default_factory=list)  # M_key (agent/)
+    contact_counts: dict[tuple[int, int], int] = field(default_factory=dict)  # (i, j) -> points a contact added
     doors: list[DoorDetection] = field(default_factory=list)
     _inflated: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
     _drops: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
@@ -199,8 +200,21 @@ class FloorLayers:
         show (a step blocked there: a low or thin object, a ledge, a jamb a few cm off)."""
         i, j, inside = self.frame.ij_from_xy(np.asarray(xy_m, float).reshape(1, 2))
         if inside[0]:
-            self.obstacle_counts[i[0], j[0]] = max(int(self.obstacle_counts[i[0], j[0]]), self.config.min_obstacle_points)
+            cell = (int(i[0]), int(j[0]))
+            added = max(0, self.config.min_obstacle_points - int(self.obstacle_counts[cell]))
+            self.obstacle_counts[cell] += added
+            self.contact_counts[cell] = self.contact_counts.get(cell, 0) + added
             self._changed()
+
+    def clear_contacts(self) -> int:
+        """Take back the points every contact added (depth points binned since stay); the number
+        of contact cells cleared."""
+        for cell, added in self.contact_counts.items():
+            self.obstacle_counts[cell] = max(0, int(self.obstacle_counts[cell]) - added)
+        n = len(self.contact_counts)
+        self.contact_counts.clear()
+        self._changed()
+        return n
 
     def clear_stairs(self) -> None:
         self.stairs[:] = False

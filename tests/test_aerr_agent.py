@@ -667,3 +667,55 @@ def test_bumps_around_one_spot_add_up_and_give_the_goal_up(world) -> None:
     for _ in range(c.max_bumps_per_goal + 1):
         agent._begin_side_step(ctx)
     assert s.goal is None and goal in s.dropped_xy[s.floor_id] and s.bumps == 0
+
+
+def test_a_target_is_approached_and_stopped_at_from_the_side_it_was_seen_from(world) -> None:
+    """A TV against a wall, seen from the east: the wall behind it is unmapped (hidden by the TV),
+    so the map alone would let the agent approach, and STOP, behind the wall."""
+    from aerrnav.agent.aerr import _Step
+    from aerrnav.agent.targets import TargetCandidate
+    from aerrnav.mapping3d.doors import DoorConfig
+    from aerrnav.mapping3d.grid import GridFrame
+    from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
+
+    agent, obs = _agent(world)
+    layers = FloorLayers(floor_id=0, z_m=0.0, frame=GridFrame((0.0, 0.0), 0.05, (200, 200)), config=LayerConfig(),
+                         door_config=DoorConfig())
+    layers.explored[:] = True
+    layers.obstacle_counts[99, :170] = 5  # a wall across x = 4.95 m, a door at y > 8.5 m ...
+    layers.obstacle_counts[99, 46:56] = 0  # ... not seen behind the TV (y 2.3–2.8)
+    layers.obstacle_counts[101, 48:54] = 5  # the TV
+    tv = TargetCandidate(0, "tv_monitor", np.array([[5.05, 2.4, 1.0], [5.05, 2.7, 1.0]]), 0, seen_from_xy=[(7.5, 2.0)])
+    ctx = _Step(obs, np.array([4.5, 2.5]), 0.0, layers, 1.4)
+    agent.state.step, agent.state.approach = 50, None
+    goal = agent._approach_goal(ctx, tv)
+    assert goal[0] > 5.0 + agent.body.radius_m, goal  # the seen side, through the door
+    assert tv.distance_xy_m(goal) + agent.follower.config.goal_tolerance_m <= agent.config.stop_radius_m
+    agent.targets.candidates.append(tv)
+    agent.state.navigate, agent.state.floor_id = tv, 0
+    assert agent._navigate(ctx)[1] != "reached", "0.55 m from it, but behind the wall"
+    tv.views = {1, 2, 3}
+    tv.seen_from_xy.clear()  # no camera to tell the sides: distance alone
+    assert agent._navigate(ctx)[1] == "reached"
+
+
+def test_contacts_that_seal_the_agent_in_are_forgotten_when_no_path_is_left(world) -> None:
+    from aerrnav.agent.aerr import _Step
+    from aerrnav.mapping3d.doors import DoorConfig
+    from aerrnav.mapping3d.grid import GridFrame
+    from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
+
+    agent, obs = _agent(world)
+    agent.state.mode, agent.state.floor_id = Mode.EXPLORE, 0
+    layers = FloorLayers(0, 0.0, GridFrame((0.0, 0.0), 0.05, (120, 120)), LayerConfig(), DoorConfig())
+    layers.explored[:] = True
+    layers.obstacle_counts[60, :] = 5  # a wall across x = 3.0 m ...
+    layers.obstacle_counts[60, 52:68] = 0  # ... with a 0.8 m doorway at y = 2.6–3.4
+    layers.add_contact(np.array([3.025, 3.025]))  # a bump marked in the doorway
+    layers.obstacle_counts[59, 40] += 3  # a depth point binned on a contact cell later stays
+    layers.add_contact(np.array([2.975, 2.025]))
+    assert len(layers.contact_counts) == 2 and layers.obstacle[60, 60]
+    ctx = _Step(obs, np.array([2.0, 3.0]), 0.0, layers, 1.4)
+    action = agent._move_to(ctx, np.array([4.5, 3.0]))
+    assert action is not None and agent.state.contacts_cleared == 1 and not layers.contact_counts
+    assert not layers.obstacle[60, 60] and layers.obstacle[59, 40] and layers.obstacle[60, 10]

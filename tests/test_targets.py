@@ -68,3 +68,16 @@ def test_hidden_or_out_of_view_frames_are_not_looks() -> None:
     assert candidate is not None and candidate.looks == {1}
     memory.observe(_wall(3.2), K, T_WORLD_CAM, 5)  # the surface just behind: in view
     assert candidate.looks == {1, 5}
+
+
+def test_a_candidate_faces_the_side_it_was_detected_from() -> None:
+    from aerrnav.agent.targets import TargetCandidate
+
+    memory = TargetMemory()
+    candidate = _detect(memory, 1)
+    assert candidate.seen_from_xy == [(0.0, 0.0)]  # the camera's xy at the detection
+    tv = TargetCandidate(0, "tv_monitor", np.array([[5.0, 2.4, 1.0], [5.0, 2.6, 1.0]]), 0, seen_from_xy=[(8.0, 5.0)])
+    east, behind, side = (6.0, 3.0), (4.3, 2.0), (5.0, 3.5)  # 13°, 176° and 50° off the camera's bearing
+    assert tv.faces(np.array([east, behind, side]), 60.0).tolist() == [True, False, True]
+    assert tv.faces(np.array([side]), 45.0).tolist() == [False]
+    assert TargetCandidate(1, "tv_monitor", tv.points_world, 0).faces(np.array([behind]), 60.0).all(), "no cameras: no side"
