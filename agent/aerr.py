@@ -932,40 +932,58 @@ class AerrAgent:
         return action, None
 
     def _approach_goal(self, ctx: _Step, target: TargetCandidate) -> NDArray[np.float64]:
-        """Where to walk to reach a target: the walkable cell of the known map within STOP reach of
-        the object (less the follower's goal tolerance), on a side it was seen from, that is
-        geodesically nearest the agent (kept `replan_every_steps` steps). When
-        none is known yet, the walkable cell nearest the object's nearest point (unknown counts as
-        free); aiming at that point from wherever the agent stands can swap sides of a wall."""
+        """Where to walk to reach a target (kept `replan_every_steps` steps): a walkable cell within
+        STOP reach of the object, geodesically nearest the agent, on a side it was seen from when
+        one is walkable. Preferred in order: cells within STOP reach less the follower's goal
+        tolerance (arrival is then within reach: a ring at the full reach left STOPs a few cm
+        outside the view points), then at the full reach (a TV on a deep cabinet); on the known map,
+        then with unknown cells counted free (the seen side not mapped yet). Among those, the
+        first whose line to the object is clear, else the first found. With none, the walkable cell
+        nearest the object's nearest point; aiming at that point from wherever the agent stands can
+        swap sides of a wall."""
         s, c, layers = self.state, self.config, ctx.layers
         if layers is None:
             return self._nearest_point(target, ctx.xy)
         if s.approach is not None and s.step - s.approach[0] < c.replan_every_steps:
             return np.array(s.approach[1])
-        known = traversable_mask(layers, allow_unknown=False, stairs=False)
-        start = nearest_traversable(known, layers.frame, ctx.xy, 0.6)
-        inside = layers.frame.ij_from_xy(target.points_world[:, :2])[2]
-        if inside.any() and start is not None:
-            field_ = distance_field(known, layers.frame, start, c.search_radius_m)
-            # Cells within STOP reach less the follower's goal tolerance (its arrival is then within
-            # STOP reach: a ring at the full reach left STOPs a few cm outside the view points), else
-            # within the full reach (a TV on a deep cabinet); on a side it was seen from if any.
+        if layers.frame.ij_from_xy(target.points_world[:, :2])[2].any():
+            fields: dict[bool, tuple[NDArray[np.bool_], NDArray[np.float64] | None]] = {}
+
+            def walkable(allow_unknown: bool) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None]:
+                if allow_unknown not in fields:
+                    mask = traversable_mask(layers, allow_unknown=allow_unknown, stairs=False)
+                    start = nearest_traversable(mask, layers.frame, ctx.xy, 0.6)
+                    dist = None if start is None else distance_field(mask, layers.frame, start, c.search_radius_m).dist_m
+                    fields[allow_unknown] = (mask, dist)
+                return fields[allow_unknown]
+
             near_m = c.stop_radius_m - self.follower.config.goal_tolerance_m - layers.frame.cell_m
             far_m = c.stop_radius_m - layers.frame.cell_m
-            for facing_only, reach_m in ((True, near_m), (True, far_m), (False, near_m), (False, far_m)):
-                found = self._approach_cell(layers, target, known, field_.dist_m, reach_m, facing_only)
-                if found is not None:
-                    s.approach = (s.step, (float(found[0]), float(found[1])))
-                    return found
+            for facing_only in (True, False):
+                first = None
+                for allow_unknown in (False, True):
+                    mask, dist = walkable(allow_unknown)
+                    for reach_m in (near_m, far_m) if dist is not None else ():
+                        found = self._approach_cell(layers, target, mask, dist, reach_m, facing_only)
+                        if found is not None and found[1]:
+                            first = found
+                            break
+                        first = first or found
+                    if first is not None and first[1]:
+                        break
+                if first is not None:
+                    s.approach = (s.step, (float(first[0][0]), float(first[0][1])))
+                    return first[0]
         nearest = self._nearest_point(target, ctx.xy)
         snapped = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, nearest, 1.0)
         return snapped if snapped is not None else nearest
 
-    def _approach_cell(self, layers: FloorLayers, target: TargetCandidate, known: NDArray[np.bool_],
-                       dist_m: NDArray[np.float64], reach_m: float, facing_only: bool) -> NDArray[np.float64] | None:
-        """The approach cell (world xy m) among known walkable cells within `reach_m` of the object's
+    def _approach_cell(self, layers: FloorLayers, target: TargetCandidate, walkable: NDArray[np.bool_],
+                       dist_m: NDArray[np.float64], reach_m: float,
+                       facing_only: bool) -> tuple[NDArray[np.float64], bool] | None:
+        """The approach cell (world xy m) among `walkable` cells within `reach_m` of the object's
         points, reached by `dist_m` (geodesic from the agent) and, with `facing_only`, on a side the
-        object was seen from; None when there is none."""
+        object was seen from, and whether its line to the object is clear; None when there is none."""
         reach = max(1, int(reach_m / layers.frame.cell_m))
         i, j, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
         i0, j0 = max(0, int(i[inside].min()) - reach), max(0, int(j[inside].min()) - reach)
@@ -974,7 +992,7 @@ class AerrAgent:
         ring = np.zeros((i1 - i0, j1 - j0), np.uint8)
         ring[i[inside] - i0, j[inside] - j0] = 1
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
-        d = np.where(cv2.dilate(ring, kernel).astype(bool) & known[i0:i1, j0:j1], dist_m[i0:i1, j0:j1], np.inf)
+        d = np.where(cv2.dilate(ring, kernel).astype(bool) & walkable[i0:i1, j0:j1], dist_m[i0:i1, j0:j1], np.inf)
         ri, rj = np.nonzero(np.isfinite(d))
         if len(ri) == 0:
             return None
@@ -992,10 +1010,10 @@ class AerrAgent:
 
     @staticmethod
     def _nearest_in_sight(layers: FloorLayers, target: TargetCandidate, distance_m: NDArray[np.float64],
-                          origin_ij: tuple[int, int]) -> NDArray[np.float64]:
+                          origin_ij: tuple[int, int]) -> tuple[NDArray[np.float64], bool]:
         """The cell of least finite `distance_m` (a window at `origin_ij`) whose straight line to the
         object's nearest point crosses no obstacle but the object's own cells (a view point sees its
-        object; one behind a wall does not); the least-distance cell if none does."""
+        object; one behind a wall does not), and True; the least-distance cell and False if none does."""
         width = layers.frame.shape[1]
         oi, oj, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
         object_cells = np.unique(oi[inside] * width + oj[inside])
@@ -1013,7 +1031,7 @@ class AerrAgent:
         hit[ok] = ((layers.obstacle_counts[si[ok], sj[ok]] >= layers.config.min_obstacle_points)
                    & ~np.isin(si[ok] * width + sj[ok], object_cells))
         clear = ~hit.reshape(len(xy), steps).any(axis=1)
-        return xy[int(np.argmax(clear))] if clear.any() else xy[0]
+        return (xy[int(np.argmax(clear))], True) if clear.any() else (xy[0], False)
 
     def _reminisce(self, ctx: _Step) -> tuple[Action | None, str | None]:
         s = self.state
