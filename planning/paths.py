@@ -25,8 +25,8 @@ reached by the shortest path. Otherwise the goal's reachability is tested once
 start's component, and the margin doubled until the window holds the whole component.
 The graph is built straight into CSR (eight slots per cell, self-loops for missing edges).
 
-Timings on this 2-core machine, 800 × 800 cells of 4 m rooms with 1 m doors
-(`tests/test_paths.py::test_timing_800`, `-s` prints them): shortest path over 4 m ≈ 2.5 ms,
+Timings on this 2-core machine, 800 × 800 cells of 4 m rooms with 1 m doors (measured by
+`benchmarks/planning.py`, latest figures in docs/BENCHMARKS.md): shortest path over 4 m ≈ 2.5 ms,
 13.7 m through two doors ≈ 13 ms, unreachable goal ≈ 10 ms (the component test); a field
 with max_m = 5 m ≈ 7 ms; an unwindowed field over the whole 800 × 800 ≈ 220 ms (Dijkstra
 itself ≈ 150 ms of it) — per-step callers pass max_m or rely on the traversable bounding

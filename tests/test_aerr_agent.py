@@ -719,3 +719,27 @@ def test_contacts_that_seal_the_agent_in_are_forgotten_when_no_path_is_left(worl
     action = agent._move_to(ctx, np.array([4.5, 3.0]))
     assert action is not None and agent.state.contacts_cleared == 1 and not layers.contact_counts
     assert not layers.obstacle[60, 60] and layers.obstacle[59, 40] and layers.obstacle[60, 10]
+
+
+def test_a_target_whose_seen_side_is_unmapped_is_approached_through_the_unknown(world) -> None:
+    """Seen across a room not mapped yet, from a corridor behind the wall beside it: the known
+    cells within reach lie behind the wall, so the approach goes to the seen side through the
+    unknown instead of stopping across the wall."""
+    from aerrnav.agent.aerr import _Step
+    from aerrnav.agent.targets import TargetCandidate
+    from aerrnav.mapping3d.doors import DoorConfig
+    from aerrnav.mapping3d.grid import GridFrame
+    from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
+
+    agent, obs = _agent(world)
+    layers = FloorLayers(floor_id=0, z_m=0.0, frame=GridFrame((0.0, 0.0), 0.05, (200, 200)), config=LayerConfig(),
+                         door_config=DoorConfig())
+    layers.obstacle_counts[120, 20:160] = 5  # a wall along x = 6.0 m, y 1–8 m; the corridor east of it is known
+    layers.explored[121:140, :] = True
+    layers.explored[100:121, 20:30] = True  # and the room's south end, where the TV was seen from
+    tv = TargetCandidate(0, "tv_monitor", np.array([[5.5, 7.0, 0.8], [5.9, 7.0, 0.8]]), 0, seen_from_xy=[(5.5, 1.2)])
+    ctx = _Step(obs, np.array([6.5, 5.0]), math.pi / 2, layers, 1.4)
+    agent.state.step, agent.state.approach = 50, None
+    goal = agent._approach_goal(ctx, tv)
+    assert goal[0] < 6.0 and goal[1] < 7.0, goal  # in front of it, on the room's side of the wall
+    assert tv.distance_xy_m(goal) + agent.follower.config.goal_tolerance_m <= agent.config.stop_radius_m

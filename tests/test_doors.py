@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -417,8 +416,9 @@ def test_two_storey_house_with_stairs_and_arches(seed: int) -> None:
             assert abs(detections[k].width_m - truth[m].width_m) < 0.15
 
 
-def test_detect_doors_is_fast_on_a_600_grid() -> None:
-    """A 30 m × 30 m floor at 5 cm: the detector must be cheap enough to run every few steps."""
+def test_detect_doors_on_a_600_grid() -> None:
+    """A 30 m × 30 m floor at 5 cm holding four houses: every house's doors are found (its speed
+    is a figure of benchmarks/planning.py, not a test)."""
     _, wall_h, lintel_h, explored_h, _ = house_layers(0, n_points=200_000)
     wall = np.zeros((600, 600), np.uint16)
     lintel = np.zeros((600, 600), np.uint16)
@@ -429,11 +429,5 @@ def test_detect_doors_is_fast_on_a_600_grid() -> None:
         lintel[oi : oi + ni, oj : oj + nj] = lintel_h[: 600 - oi, : 600 - oj]
         explored[oi : oi + ni, oj : oj + nj] = explored_h[: 600 - oi, : 600 - oj]
     frame = GridFrame((0.0, 0.0), CELL_M, (600, 600))
-    detect_doors(wall, lintel, explored, frame, floor_id=0)
-    n = 10
-    start = time.perf_counter()
-    for _ in range(n):
-        doors = detect_doors(wall, lintel, explored, frame, floor_id=0)
-    per_call_s = (time.perf_counter() - start) / n
+    doors = detect_doors(wall, lintel, explored, frame, floor_id=0)
     assert len(doors) >= 4
-    assert per_call_s < 0.05, per_call_s

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -181,7 +180,8 @@ def test_normalise_information(raw, expected):
     assert normalise_information(np.array(raw)).tolist() == pytest.approx(expected)
 
 
-def test_information_is_cheap_on_a_large_grid():
+def test_information_on_a_large_grid():
+    """An 800 × 800 floor (its speed is a figure of benchmarks/planning.py, not a test)."""
     n = 800
     layers = make_layers(n)
     o = layers.obstacle_counts
@@ -195,11 +195,5 @@ def test_information_is_cheap_on_a_large_grid():
     frontiers = floor_frontiers(layers)
     assert len(frontiers) >= 3
     assert (layers.visibility == UNKNOWN).any()
-    information_gains(frontiers, layers)  # warm-up
-    runs = 5
-    start = time.perf_counter()
-    for _ in range(runs):
-        g = information_gains(frontiers, layers)
-    per_frontier_ms = (time.perf_counter() - start) / (runs * len(frontiers)) * 1e3
-    assert per_frontier_ms < 6.0  # ~1.4 ms (fixed costs included) on the 2-core dev machine; slack for loaded CI
+    g = information_gains(frontiers, layers)
     assert g.normalised.max() == pytest.approx(1.0) and g.normalised.min() >= 0.0

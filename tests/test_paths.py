@@ -4,7 +4,6 @@ windowed search, snapping, swept-disc checks, timings."""
 from __future__ import annotations
 
 import math
-import time
 
 import cv2
 import numpy as np
@@ -243,7 +242,7 @@ def test_obstacle_distance_and_swept_free():
     assert not swept_free(obstacle, f, np.array([1.0, 2.1]), np.array([3.0, 2.1]), 0.18)
 
 
-# ---------------------------------------------------------------- timing (printed with -s)
+# ---------------------------------------------------------------- a large grid
 
 
 def office_grid(n: int = 800) -> np.ndarray:
@@ -258,29 +257,14 @@ def office_grid(n: int = 800) -> np.ndarray:
     return trav
 
 
-def median_ms(fn, repeat: int = 5) -> float:
-    fn()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(times))
-
-
-def test_timing_800():
+def test_paths_on_an_800_grid():
+    """Through doors across an office, none across a wall without one (speed: benchmarks/planning.py)."""
     f = frame_of(800)
     trav = office_grid()
     src = np.array([21.0, 21.0])
-    t_full = median_ms(lambda: distance_field(trav, f, src), repeat=2)
-    t_5m = median_ms(lambda: distance_field(trav, f, src, max_m=5.0))
-    t_path_4m = median_ms(lambda: shortest_path(trav, f, src, np.array([25.0, 21.0])))
-    t_path_10m = median_ms(lambda: shortest_path(trav, f, src, np.array([30.0, 30.0])))
+    near = distance_field(trav, f, src, max_m=5.0)
+    assert np.isfinite(near.dist_m).any() and np.nanmax(np.where(np.isfinite(near.dist_m), near.dist_m, 0)) <= 5.0 + 1e-6
+    assert shortest_path(trav, f, src, np.array([30.0, 30.0])) is not None
     cut = trav.copy()
     cut[498:502, :] = False  # no door through this wall
-    t_unreach = median_ms(lambda: shortest_path(cut, f, src, np.array([30.0, 30.0])))
     assert shortest_path(cut, f, src, np.array([30.0, 30.0])) is None
-    print(f"\n800×800: full field {t_full:.0f} ms, max_m=5 field {t_5m:.1f} ms, path 4 m {t_path_4m:.1f} ms, "
-          f"path 13.7 m through doors {t_path_10m:.1f} ms, unreachable {t_unreach:.1f} ms")
-    # Generous bounds (shared CI machines); the typical figures are in the module docstring.
-    assert t_path_4m < 100 and t_5m < 150

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -131,20 +130,15 @@ def test_ompl_same_seed_same_path(planner):
     np.testing.assert_array_equal(a, b)
 
 
-def test_ompl_around_a_pillar_and_timing():
+def test_ompl_around_a_pillar():
     obstacle = room()
     obstacle[80:120, 80:120] = True  # a 2 m pillar in the middle
     layers = make_layers(obstacle)
     start, goal = np.array([3.0, 5.0]), np.array([7.0, 5.0])
-    ompl_grid_path(layers, start, goal)  # warm-up (import)
-    t = time.perf_counter()
-    path = ompl_grid_path(layers, start, goal)
-    dt_ms = 1e3 * (time.perf_counter() - t)
-    print(f"\nOMPL RRTConnect ×3 restarts + simplifyMax + re-check, 200×200 around a pillar: {dt_ms:.1f} ms")
+    path = ompl_grid_path(layers, start, goal)  # its speed is a figure of benchmarks/planning.py
     assert path is not None
     assert_keeps_clearance(layers, path)
     assert path_length_m(path) < 2 * 4.0
-    assert dt_ms < 500
 
 
 def test_ompl_unreachable_and_snapping():
