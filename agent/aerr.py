@@ -963,7 +963,9 @@ class AerrAgent:
                 first = None
                 for allow_unknown in (False, True):
                     mask, dist = walkable(allow_unknown)
-                    for reach_m in (near_m, far_m) if dist is not None else ():
+                    if dist is None:  # the agent is off the walkable cells
+                        continue
+                    for reach_m in (near_m, far_m):
                         found = self._approach_cell(layers, target, mask, dist, reach_m, facing_only)
                         if found is not None and found[1]:
                             first = found
