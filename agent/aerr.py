@@ -27,6 +27,7 @@ kept `replan_every_steps` steps.
 from __future__ import annotations
 
 import enum
+import itertools
 import logging
 import math
 import time
@@ -206,6 +207,7 @@ class AgentState:
     bump_queue: list[Action] = field(default_factory=list)
     path_cache: _PathCache | None = None
     pinches: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> passages the follower refused (xy m)
+    pinch_masks: dict[int, tuple[int, NDArray[np.bool_]]] = field(default_factory=dict)  # floor -> (pinches drawn, cells)
     goal_chosen_step: int = -10_000
     bumps: int = 0
     bump_xy: tuple[float, float] | None = None  # where the current count of bumps began (m)
@@ -452,20 +454,27 @@ class AerrAgent:
         narrow = inside & ~wide_mask[np.clip(i, 0, layers.frame.shape[0] - 1), np.clip(j, 0, layers.frame.shape[1] - 1)]
         if narrow.any():
             xy = ahead[int(np.argmax(narrow))]
-            self.state.pinches.setdefault(self.state.floor_id or 0, []).append((float(xy[0]), float(xy[1])))
+            pinches = self.state.pinches.setdefault(self.state.floor_id or 0, [])
+            if not any(math.dist(xy, p) < layers.frame.cell_m for p in pinches):  # the same passage again
+                pinches.append((float(xy[0]), float(xy[1])))
 
     def _without_pinches(self, layers: FloorLayers, traversable: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """`traversable` with a disc of `pinch_radius_m` cleared at each refused passage of the
-        floor (the same array when there is none)."""
-        pinches = self.state.pinches.get(self.state.floor_id or 0)
+        floor (the same array when there is none). The discs are drawn once, as passages are added."""
+        floor = self.state.floor_id or 0
+        pinches = self.state.pinches.get(floor)
         if not pinches:
             return traversable
-        refused = np.zeros(layers.frame.shape, np.uint8)
-        r = max(1, round(self.config.pinch_radius_m / layers.frame.cell_m))
-        i, j, inside = layers.frame.ij_from_xy(np.array(pinches))
-        for ii, jj in zip(i[inside], j[inside], strict=True):
-            cv2.circle(refused, (int(jj), int(ii)), r, 1, -1)  # cv2 points are (col, row)
-        return traversable & ~refused.astype(bool)
+        drawn, refused = self.state.pinch_masks.get(floor, (0, np.zeros(layers.frame.shape, bool)))
+        if drawn < len(pinches):
+            canvas = refused.astype(np.uint8)
+            r = max(1, round(self.config.pinch_radius_m / layers.frame.cell_m))
+            i, j, inside = layers.frame.ij_from_xy(np.array(pinches[drawn:]))
+            for ii, jj in zip(i[inside], j[inside], strict=True):
+                cv2.circle(canvas, (int(jj), int(ii)), r, 1, -1)  # cv2 points are (col, row)
+            refused = canvas.astype(bool)
+            self.state.pinch_masks[floor] = (len(pinches), refused)
+        return traversable & ~refused
 
     def _may_take_stairs(self) -> bool:
         """Paths cross a flight's cells only on the way to a staircase (S_rem) or up it (CLIMB): a
@@ -960,22 +969,17 @@ class AerrAgent:
             near_m = c.stop_radius_m - self.follower.config.goal_tolerance_m - layers.frame.cell_m
             far_m = c.stop_radius_m - layers.frame.cell_m
             for facing_only in (True, False):
-                first = None
-                for allow_unknown in (False, True):
+                choice = None  # the first cell found with a clear line to the object, else the first found
+                for allow_unknown, reach_m in itertools.product((False, True), (near_m, far_m)):
                     mask, dist = walkable(allow_unknown)
-                    if dist is None:  # the agent is off the walkable cells
-                        continue
-                    for reach_m in (near_m, far_m):
-                        found = self._approach_cell(layers, target, mask, dist, reach_m, facing_only)
-                        if found is not None and found[1]:
-                            first = found
+                    found = None if dist is None else self._approach_cell(layers, target, mask, dist, reach_m, facing_only)
+                    if found is not None and (found[1] or choice is None):
+                        choice = found[0]
+                        if found[1]:
                             break
-                        first = first or found
-                    if first is not None and first[1]:
-                        break
-                if first is not None:
-                    s.approach = (s.step, (float(first[0][0]), float(first[0][1])))
-                    return first[0]
+                if choice is not None:
+                    s.approach = (s.step, (float(choice[0]), float(choice[1])))
+                    return choice
         nearest = self._nearest_point(target, ctx.xy)
         snapped = nearest_reachable(traversable_mask(layers, allow_unknown=True), layers.frame, ctx.xy, nearest, 1.0)
         return snapped if snapped is not None else nearest
