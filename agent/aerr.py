@@ -1100,6 +1100,8 @@ class AerrAgent:
                     xy, s.sighting_down = latest.xy_m, latest.going_down
                     s.reminisce_queue[0] = (kind, xy)
                 action = None if math.dist(ctx.xy, xy) <= 1.2 else self._move_to(ctx, self._reachable_near(ctx, xy))
+            elif kind == "sighting":  # the centre lies inside the object, where unseen cells make pockets no path enters
+                action = self._move_to(ctx, self._reachable_near(ctx, xy))
             else:
                 action = self._move_to(ctx, np.array(xy))
             max_steps = self.config.stairs_visit_max_steps if kind == "stair_sighting" else self.config.keypoint_visit_max_steps
