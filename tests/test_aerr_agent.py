@@ -743,3 +743,32 @@ def test_a_target_whose_seen_side_is_unmapped_is_approached_through_the_unknown(
     goal = agent._approach_goal(ctx, tv)
     assert goal[0] < 6.0 and goal[1] < 7.0, goal  # in front of it, on the room's side of the wall
     assert tv.distance_xy_m(goal) + agent.follower.config.goal_tolerance_m <= agent.config.stop_radius_m
+
+
+def test_a_sighting_inside_an_unmapped_pocket_of_its_object_is_still_visited(world) -> None:
+    """A sofa seen once from a doorway: its outline is mapped, the cells under it are not, and its
+    centre lies in that unknown pocket, which no path enters. The reminisced visit goes to the
+    reachable cell nearest it instead of being dropped at once."""
+    from aerrnav.agent.aerr import _Step
+    from aerrnav.agent.targets import TargetCandidate
+    from aerrnav.mapping3d.doors import DoorConfig
+    from aerrnav.mapping3d.grid import GridFrame
+    from aerrnav.mapping3d.layers import FloorLayers, LayerConfig
+
+    agent, obs = _agent(world)
+    layers = FloorLayers(0, 0.0, GridFrame((0.0, 0.0), 0.05, (160, 160)), LayerConfig(), DoorConfig())
+    layers.explored[:] = True
+    layers.obstacle_counts[100:141, 60:101] = 5  # the sofa, 2.0 x 2.0 m at x 5.0–7.0, y 3.0–5.0 ...
+    layers.obstacle_counts[104:137, 64:97] = 0  # ... its outline mapped, the cells under it ...
+    layers.explored[104:137, 64:97] = False  # ... never seen
+    sofa = TargetCandidate(0, "sofa", np.array([[6.0, 4.0, 0.4]]), 0, {10}, 0.8, looks={10}, seen_from_xy=[(2.0, 4.0)])
+    agent.targets.candidates = [sofa]
+    agent.mapper.stairs, agent.keypoints = [], type(agent.keypoints)()
+    agent.stair_sightings.cells.clear()
+    s = agent.state
+    s.mode, s.floor_id, s.step, s.budget_reminisce, s.reminisce_started = Mode.REMINISCE, 0, 50, True, True
+    s.reminisce_queue = [("sighting", (6.0, 4.0))]
+    ctx = _Step(obs, np.array([2.0, 4.0]), 0.0, layers, 1.4)
+    action, event = agent._reminisce(ctx)
+    assert event is None and action is not None
+    assert s.reminisce_queue == [("sighting", (6.0, 4.0))] and not sofa.rejected
