@@ -413,7 +413,8 @@ class AerrAgent:
         if path is None:
             return None
         # The follower sweeps the agent's radius itself: give it the raw obstacles (not the inflated ones).
-        decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, path)
+        blocked = self._follower_obstacles(layers, ctx.xy, stairs)
+        decision = self.follower.step(blocked, layers.frame, ctx.xy, ctx.yaw, path)
         if decision.status == "reached":
             return None
         if decision.action is None:
@@ -429,7 +430,7 @@ class AerrAgent:
             wide = shortest_path(wide_mask, layers.frame, ctx.xy, goal_xy, snap_m=0.6)
             if wide is not None:
                 self.state.path_cache = _PathCache(wide, (float(goal_xy[0]), float(goal_xy[1])), allow_unknown, self.state.step)
-                decision = self.follower.step(layers.blocked, layers.frame, ctx.xy, ctx.yaw, wide)
+                decision = self.follower.step(blocked, layers.frame, ctx.xy, ctx.yaw, wide)
                 if decision.status == "reached":
                     return None
         if decision.action is None:
@@ -440,6 +441,19 @@ class AerrAgent:
                 queue.clear()  # RECOVER watches its own progress: one turn at a time
             return first
         return decision.action
+
+    def _follower_obstacles(self, layers: FloorLayers, xy: NDArray[np.float64], stairs: bool) -> NDArray[np.bool_]:
+        """The cells the follower's swept disc must miss. Off the stairs (`stairs` False) a flight's
+        cells count too, as in `traversable_mask`: pure pursuit cuts corners, and cut the foot of
+        a flight into its first tread. Those within the body's reach of `xy` do not, so that an
+        agent standing on the flight's edge can step off."""
+        if stairs or not layers.stairs.any():
+            return layers.blocked
+        reach_cells = (self.body.radius_m + self.follower.config.clearance_margin_m) / layers.frame.cell_m + 1.0
+        i, j, _ = layers.frame.ij_from_xy(np.asarray(xy, float).reshape(1, 2))
+        flight = layers.stairs.copy()
+        cv2.circle(flight.view(np.uint8), (int(j[0]), int(i[0])), math.ceil(reach_cells), 0, -1)
+        return layers.blocked | flight
 
     def _remember_pinch(self, ctx: _Step, path: NDArray[np.float64], wide_mask: NDArray[np.bool_]) -> None:
         """Note where a refused path first leaves the follower's clearance (`wide_mask`), within

@@ -112,10 +112,14 @@ class FloorLayers:
     def inflated(self) -> NDArray[np.bool_]:
         """Obstacles and holes dilated by the agent radius (cached until the next update)."""
         if self._inflated is None:
-            r = max(1, round(self.config.inflation_radius_m / self.frame.cell_m))
-            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-            self._inflated = cv2.dilate((self.obstacle | self.drops).astype(np.uint8), kernel).astype(bool)
+            self._inflated = self.inflate(self.obstacle | self.drops)
         return self._inflated
+
+    def inflate(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """`mask` dilated by a disc of the inflation radius (the agent's)."""
+        r = max(1, round(self.config.inflation_radius_m / self.frame.cell_m))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
 
     @property
     def visibility(self) -> NDArray[np.uint8]:

@@ -70,17 +70,23 @@ def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float =
     exploration, where the goal itself lies on the edge of the unknown.
     margin_m: extra clearance (m) beyond the layer's inflation radius; > 0 replaces the
     layer's inflation by "centre distance to the nearest obstacle cell > inflation + margin".
-    stairs=False: a flight's cells count as free only where nothing blocks them, not as a way
-    through (paths on the floor itself: one along a flight climbs it).
+    stairs=False: a flight is no way through (paths on the floor itself: one along a flight
+    climbs it) and counts as an obstacle, inflated like one. From below it is a solid block of
+    treads, from above a hole; the simulator, like Habitat's navmesh, keeps the body's radius
+    from its sides (house 200 episode 0: paths hugging the foot of a flight bumped into its
+    first tread for 50 steps, and every frontier beyond was dropped).
     """
+    avoid_stairs = not stairs and bool(layers.stairs.any())
     if margin_m > 0:
-        obstacle = layers.obstacle | layers.drops
+        obstacle = layers.obstacle | layers.drops | (layers.stairs if avoid_stairs else False)
         if obstacle.any():
             free = (~obstacle).astype(np.uint8)
             clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * layers.frame.cell_m
             blocked = clearance <= layers.config.inflation_radius_m + margin_m
         else:
             blocked = np.zeros(layers.frame.shape, bool)
+    elif avoid_stairs:
+        blocked = layers.inflated | layers.inflate(layers.stairs)
     else:
         blocked = layers.inflated
     free_cells = ~blocked if allow_unknown else layers.explored & ~blocked

@@ -199,7 +199,8 @@ def test_a_flight_is_no_way_through_when_stairs_are_off():
     start, goal = np.array([30.5, 50.5]) * CELL, np.array([70.5, 50.5]) * CELL
     assert shortest_path(traversable_mask(layers, allow_unknown=False), layers.frame, start, goal) is not None
     off = traversable_mask(layers, allow_unknown=False, stairs=False)
-    assert not off[40:60].any() and off[:40].all()
+    # A flight counts as an obstacle, inflated by the body radius (0.18 m = 4 cells) on each side.
+    assert not off[36:64].any() and off[:36].all() and off[64:].all()
     assert shortest_path(off, layers.frame, start, goal) is None
 
 
