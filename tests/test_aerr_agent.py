@@ -772,3 +772,23 @@ def test_a_sighting_inside_an_unmapped_pocket_of_its_object_is_still_visited(wor
     action, event = agent._reminisce(ctx)
     assert event is None and action is not None
     assert s.reminisce_queue == [("sighting", (6.0, 4.0))] and not sofa.rejected
+
+
+def test_off_the_stairs_the_follower_keeps_clear_of_a_flight_but_may_step_off_it(world) -> None:
+    agent, obs = _agent(world)
+    ctx = _ctx(agent, obs)
+    layers = ctx.layers
+    saved = layers.stairs.copy()
+    try:
+        i, j, _ = layers.frame.ij_from_xy(ctx.xy.reshape(1, 2))
+        i0, j0 = int(i[0]), int(j[0])
+        layers.stairs[:] = False
+        layers.stairs[i0 - 2:i0 + 20, j0 - 10:j0 + 10] = True  # a flight under the agent, running +x
+        on_floor = agent._follower_obstacles(layers, ctx.xy, stairs=False)
+        assert not on_floor[i0, j0] and not on_floor[i0 + 3, j0]  # the cells within the body's reach: free to step off
+        assert on_floor[i0 + 15, j0] and on_floor[i0 + 15, j0 + 9]  # the rest of the flight: an obstacle
+        added = on_floor & ~layers.blocked
+        assert added.sum() > 300 and not (added & ~layers.stairs).any()
+        assert not agent._follower_obstacles(layers, ctx.xy, stairs=True)[i0 + 15, j0]  # climbing: a way through
+    finally:
+        layers.stairs[:] = saved
