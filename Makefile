@@ -12,14 +12,14 @@ setup: $(STAMP)
 
 # libusb-1.0 is the system library the Open3D wheels need; open3d-cpu on a machine
 # without an NVIDIA driver, the CUDA build of open3d otherwise.
-$(STAMP): pyproject.toml Makefile
+$(STAMP): pyproject.toml constraints.txt Makefile
 	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0; then \
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq libusb-1.0-0; \
 	  else sudo apt-get update -qq && sudo apt-get install -y -qq libusb-1.0-0; fi; fi
 	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	@if command -v nvidia-smi >/dev/null 2>&1 && nvidia-smi >/dev/null 2>&1; then extra=cuda; else extra=cpu; fi; \
-	  $(PIP) install -q -e ".[$$extra,planning,odometry,dev]"
+	  $(PIP) install -q -c constraints.txt -e ".[$$extra,planning,odometry,dev]"
 	@touch $(STAMP)
 
 demo: setup
