@@ -240,6 +240,11 @@ class _Step:
     record: dict[str, Any] = field(default_factory=dict)
 
 
+def _xy_tuple(point: NDArray[np.float64] | tuple[float, ...]) -> tuple[float, float]:
+    """(x, y) of a point (its first two coordinates) as plain floats, m."""
+    return float(point[0]), float(point[1])
+
+
 def _bearing_rad(ctx: _Step, xy: NDArray[np.float64] | tuple[float, float]) -> float:
     """Bearing of a world point from the agent's heading, in [−π, π) (rad; > 0 to the left)."""
     bearing = math.atan2(xy[1] - ctx.xy[1], xy[0] - ctx.xy[0]) - ctx.yaw
@@ -373,7 +378,7 @@ class AerrAgent:
             if detection.mask is None:
                 continue
             if stairs_wanted and detection.category == "stairs" and s.target != "stairs":
-                self.stair_sightings.add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, s.floor_id, layers.z_m)  # type: ignore[arg-type, union-attr]
+                self.stair_sightings.add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, s.floor_id, layers.z_m)  # type: ignore[union-attr]
                 continue
             self.targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
                                        detection.score, s.step, s.floor_id)
@@ -1074,7 +1079,7 @@ class AerrAgent:
         if (queue and any(k in _STAIR_SEARCH for k, _ in queue) and not any(k == "stairs" for k, _ in queue)
                 and (found := self._stairs_to_try(ctx))):
             # Stage 2 found a staircase on the way: go there instead of searching on.
-            queue[:] = [("stairs", tuple(float(v) for v in found[0].center_xy_m))]
+            queue[:] = [("stairs", _xy_tuple(found[0].center_xy_m))]
             s.reminisce_visit_steps = s.spin_left = 0
         while s.reminisce_queue:
             kind, xy = s.reminisce_queue[0]
@@ -1083,7 +1088,7 @@ class AerrAgent:
                 if stair is None:
                     s.reminisce_queue.pop(0)
                     continue
-                entry = np.array(stair.entry_from(s.floor_id)[:2])  # type: ignore[index]
+                entry = np.array(stair.entry_from(s.floor_id)[:2])
                 near = math.dist(ctx.xy, entry) <= self.config.stairs_near_m
                 s.stairs_near_steps = s.stairs_near_steps + 1 if near else 0
                 # At the entry, on the stairs, or near it and blocked (an entry mapped against a wall,
@@ -1181,7 +1186,7 @@ class AerrAgent:
         plan: list[tuple[str, tuple[float, float]]] = []
         if c.use_reminiscing:
             for candidate in self.targets.unconfirmed(s.floor_id):
-                plan.append(("sighting", tuple(float(v) for v in candidate.center_xyz[:2])))
+                plan.append(("sighting", _xy_tuple(candidate.center_xyz)))
             if c.use_reasoner and s.floor_id is not None and not s.budget_reminisce:  # a floor left early keeps its steps
                 from aerrnav.agent.perception import keypoint_summaries
 
@@ -1193,7 +1198,7 @@ class AerrAgent:
                         plan.append(("keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
         stairs = self._stairs_to_try(ctx)
         for stair in stairs[:1]:
-            plan.append(("stairs", tuple(float(v) for v in stair.center_xy_m)))
+            plan.append(("stairs", _xy_tuple(stair.center_xy_m)))
         if not stairs and (sighting := self._stair_sighting()) is not None:
             plan.append(("stair_sighting", sighting.xy_m))
             self.state.sighting_down = sighting.going_down
@@ -1246,7 +1251,7 @@ class AerrAgent:
             if any(math.dist(stair.center_xy_m, f) < 1.0 for f in s.failed_stairs):
                 continue
             out.append(stair)
-        return sorted(out, key=lambda st: math.dist(ctx.xy, st.entry_from(s.floor_id)[:2]))  # type: ignore[index]
+        return sorted(out, key=lambda st: math.dist(ctx.xy, st.entry_from(s.floor_id)[:2]))
 
     def _on_stairs(self, ctx: _Step) -> bool:
         """Whether the agent stands on a painted stair cell, or its feet are off its floor's height."""
