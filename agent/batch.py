@@ -43,7 +43,7 @@ def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
 
 def read_results(path: Path) -> list[EpisodeResult]:
     """Finished results of a run; a torn last line (a killed run) is skipped with a warning."""
-    results = []
+    results: list[EpisodeResult] = []
     if not path.exists():
         return results
     for number, line in enumerate(path.read_text().splitlines(), 1):

@@ -28,6 +28,7 @@ from aerrnav.datasets.furniture_placement import furnish_room
 from aerrnav.datasets.meshes import Box, MeshBuilder, Part
 from aerrnav.datasets.scene import Door, Floor, InstanceInfo, Room, Scene, Staircase
 from aerrnav.datasets.stairs_geometry import StairLayout, StairSpec, layout_stairs
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 log = logging.getLogger(__name__)
@@ -140,6 +141,11 @@ class _BayFrame:
         return min(xa, xb), min(ya, yb), max(xa, xb), max(ya, yb)
 
 
+def _rgb(values: NDArray[np.integer]) -> tuple[int, int, int]:
+    """An (r, g, b) colour of three integers."""
+    return int(values[0]), int(values[1]), int(values[2])
+
+
 def _box_xy(rect: tuple[float, float, float, float], z0: float, z1: float, color: tuple[int, int, int]) -> Box:
     return Box((rect[0], rect[1], z0), (rect[2], rect[3], z1), color)
 
@@ -241,8 +247,8 @@ def generate_house(seed: int, config: HouseConfig | None = None, name: str | Non
     storeys: list[_Storey] = []
     stairs_meta: list[Staircase] = []
     room_id = 0
-    wall_color = tuple(int(v) for v in rng.integers(215, 245, 3))
-    floor_color = tuple(int(v) for v in (np.array([150, 110, 75]) + rng.integers(-20, 20, 3)))
+    wall_color = _rgb(rng.integers(215, 245, 3))
+    floor_color = _rgb(np.array([150, 110, 75]) + rng.integers(-20, 20, 3))
     ceiling_color = (236, 236, 232)
 
     for f in range(n_storeys):

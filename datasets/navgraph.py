@@ -146,7 +146,7 @@ def _column_surfaces(scene_rc, origin_xy: NDArray[np.float64], shape: tuple[int,
     rays[:, 1] = origin_xy[1] + (iy.ravel() + 0.5) * cell
     rays[:, 2] = z_top
     rays[:, 5] = -1.0
-    hits = scene_rc.list_intersections(o3d.core.Tensor(rays))
+    hits = scene_rc.list_intersections(o3d.core.Tensor(rays))  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
     ray_ids = hits["ray_ids"].numpy().astype(np.int64)
     z = z_top - hits["t_hit"].numpy().astype(np.float64)
     nz = normals_z[hits["primitive_ids"].numpy().astype(np.int64)]
@@ -198,7 +198,7 @@ def _open_cells(scene_rc, origin_xy, heights: NDArray[np.float32], present: NDAr
     half_band = (z_hi - z_lo) / 2
 
     def distances(points: NDArray[np.float64]) -> NDArray[np.float64]:
-        return scene_rc.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+        return scene_rc.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
 
     # One query at the band's middle settles cells far from everything.
     mid = base + np.array([0.0, 0.0, z_lo + half_band])
@@ -262,8 +262,8 @@ def build_navgraph(scene: Scene, body: AgentBody | None = None, config: NavGraph
     rc = raycasting_scene
     if rc is None:
         rc = o3d.t.geometry.RaycastingScene()
-        rc.add_triangles(o3d.core.Tensor(scene.vertices_world.astype(np.float32)),
-                         o3d.core.Tensor(scene.triangles.astype(np.uint32)))
+        rc.add_triangles(o3d.core.Tensor(scene.vertices_world.astype(np.float32)),  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
+                         o3d.core.Tensor(scene.triangles.astype(np.uint32)))  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
     lo, hi = scene.bounds_world()
     origin_xy = lo[:2] - cell
     shape = (math.ceil((hi[0] - origin_xy[0]) / cell) + 1, math.ceil((hi[1] - origin_xy[1]) / cell) + 1)

@@ -31,8 +31,8 @@ class SceneRaycaster:
         self.scene = scene
         self.raycasting = o3d.t.geometry.RaycastingScene()
         self.raycasting.add_triangles(
-            o3d.core.Tensor(scene.vertices_world.astype(np.float32)),
-            o3d.core.Tensor(scene.triangles.astype(np.uint32)),
+            o3d.core.Tensor(scene.vertices_world.astype(np.float32)),  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
+            o3d.core.Tensor(scene.triangles.astype(np.uint32)),  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
         )
         # Per-triangle shaded colours, indexed by primitive id; the last row is the miss colour.
         v = scene.vertices_world[scene.triangles]

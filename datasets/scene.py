@@ -187,7 +187,7 @@ def save_scene(scene: Scene, out_dir: str | Path) -> Path:
         o3d.utility.Vector3iVector(scene.triangles.astype(np.int32)),
     )
     mesh.vertex_colors = o3d.utility.Vector3dVector(scene.vertex_colors.astype(np.float64) / 255.0)
-    if not o3d.io.write_triangle_mesh(str(ply_path), mesh, write_ascii=False, write_vertex_normals=False):
+    if not o3d.io.write_triangle_mesh(str(ply_path), mesh, write_ascii=False, write_vertex_normals=False):  # type: ignore[arg-type]  # open3d 0.20 stubs: PathLike only
         raise SceneFileError(f"{ply_path}: could not be written")
     sidecar = out / f"{scene.name}.json"
     sidecar.write_text(json.dumps(sidecar_dict(scene), indent=1))

@@ -61,7 +61,7 @@ def layout_stairs(spec: StairSpec, v_start: float | None = None) -> StairLayout:
         length = (n - 1) * tr
         steps = tuple(((m, v0 + (k - 1) * tr, m + w, v0 + k * tr), k * r) for k in range(1, n))
         flight = (m, v0, m + w, v0 + length)
-        rails = ((m + w, v0, m + w + rail, v0 + length), (m, v0 - rail, m + w + rail, v0))
+        rails: tuple[Rect, ...] = ((m + w, v0, m + w + rail, v0 + length), (m, v0 - rail, m + w + rail, v0))
         return StairLayout(
             steps, (flight,), (flight,), rails, (), (m + w / 2, v0 - 0.5), (m + w / 2, v0 + length + 0.5),
             bay_width_m=2 * m + w + LANE_M, bay_length_m=v0 + length + APPROACH_M + m,

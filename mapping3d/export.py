@@ -56,12 +56,12 @@ def export_map(mapper: Mapper, out_dir: str | Path, timestamps_s: NDArray[np.flo
     colors = None
     if mapper.tsdf is not None and mapper.tsdf.frames_integrated:
         mesh = mapper.tsdf.mesh()
-        o3d.io.write_triangle_mesh(str(out / "mesh.ply"), mesh)
+        o3d.io.write_triangle_mesh(str(out / "mesh.ply"), mesh)  # type: ignore[arg-type]  # open3d 0.20 stubs: PathLike only
         points, colors = mapper.tsdf.point_cloud()
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         if colors is not None:
             cloud.colors = o3d.utility.Vector3dVector(colors / 255.0)
-        o3d.io.write_point_cloud(str(out / "cloud.ply"), cloud)
+        o3d.io.write_point_cloud(str(out / "cloud.ply"), cloud)  # type: ignore[arg-type]  # open3d 0.20 stubs: PathLike only
         written += [out / "mesh.ply", out / "cloud.ply"]
     floor_ids = mapper.floor_registry.floor_of_points(points[:, 2]) if points.size else np.zeros(0, np.int64)
     np.save(out / "cloud_floor_ids.npy", floor_ids)
@@ -112,7 +112,7 @@ def load_map_for_view(map_dir: str | Path) -> dict[str, Any]:
     for name in ("cloud.ply", "floors.json", "stairs.json", "trajectory.txt", "cloud_floor_ids.npy"):
         if not (folder / name).exists():
             raise MapFolderError(f"{folder / name}: missing (write it with `aerr-nav map`)")
-    cloud = o3d.io.read_point_cloud(str(folder / "cloud.ply"))
+    cloud = o3d.io.read_point_cloud(str(folder / "cloud.ply"))  # type: ignore[arg-type]  # open3d 0.20 stubs: PathLike only
     points = np.asarray(cloud.points)
     colors = (np.asarray(cloud.colors) * 255).astype(np.uint8) if cloud.has_colors() else None
     floor_ids = np.load(folder / "cloud_floor_ids.npy")

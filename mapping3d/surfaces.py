@@ -37,7 +37,7 @@ class SurfaceGrid:
     def bin_of(self, z_m: NDArray[np.float64] | float) -> NDArray[np.int64]:
         return np.floor((np.asarray(z_m, float) - self.z_min_m) / self.z_bin_m).astype(np.int64)
 
-    def z_of_bin(self, k: NDArray[np.int64] | int) -> NDArray[np.float64]:
+    def z_of_bin(self, k: NDArray[np.int64] | float) -> NDArray[np.float64]:
         return self.z_min_m + (np.asarray(k, float) + 0.5) * self.z_bin_m
 
     def add(self, points_world: NDArray[np.float64]) -> tuple[int, int, int, int] | None:

@@ -50,7 +50,7 @@ class TsdfFusion:
         dtypes = (o3c.float32,) * len(names)
         channels = (1, 1, 3)[: len(names)]
         self.grid = o3d.t.geometry.VoxelBlockGrid(
-            attr_names=names, attr_dtypes=dtypes, attr_channels=channels,
+            attr_names=names, attr_dtypes=dtypes, attr_channels=channels,  # type: ignore[arg-type]  # open3d 0.20 stubs: SizeVector only
             voxel_size=self.config.voxel_size_m, block_resolution=self.config.block_resolution,
             block_count=self.config.initial_block_count, device=self.device,
         )
