@@ -68,6 +68,7 @@ class FloorLayers:
     doors: list[DoorDetection] = field(default_factory=list)
     _inflated: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
     _drops: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
+    _inflated_stairs: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         shape = self.frame.shape
@@ -102,6 +103,7 @@ class FloorLayers:
         """Forget the derived layers after an update."""
         self._inflated = None
         self._drops = None
+        self._inflated_stairs = None
 
     @property
     def blocked(self) -> NDArray[np.bool_]:
@@ -114,6 +116,14 @@ class FloorLayers:
         if self._inflated is None:
             self._inflated = self.inflate(self.obstacle | self.drops)
         return self._inflated
+
+    @property
+    def inflated_stairs(self) -> NDArray[np.bool_]:
+        """Stair cells dilated by the agent radius, for paths that keep off a flight (cached until the
+        next update)."""
+        if self._inflated_stairs is None:
+            self._inflated_stairs = self.inflate(self.stairs)
+        return self._inflated_stairs
 
     def inflate(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """`mask` dilated by a disc of the inflation radius (the agent's)."""

@@ -86,7 +86,7 @@ def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float =
         else:
             blocked = np.zeros(layers.frame.shape, bool)
     elif avoid_stairs:
-        blocked = layers.inflated | layers.inflate(layers.stairs)
+        blocked = layers.inflated | layers.inflated_stairs
     else:
         blocked = layers.inflated
     free_cells = ~blocked if allow_unknown else layers.explored & ~blocked

@@ -269,3 +269,16 @@ def test_paths_on_an_800_grid():
     cut = trav.copy()
     cut[498:502, :] = False  # no door through this wall
     assert shortest_path(cut, f, src, np.array([30.0, 30.0])) is None
+
+
+def test_the_inflated_flight_follows_painted_stairs():
+    layers = make_layers(100)
+    layers.explored[:] = True
+    assert traversable_mask(layers, allow_unknown=False, stairs=False)[50, 50]
+    flight = np.zeros((100, 100), bool)
+    flight[45:55, 45:55] = True
+    layers.paint_stairs(flight)  # the cached inflation is forgotten
+    off = traversable_mask(layers, allow_unknown=False, stairs=False)
+    assert not off[50, 50] and not off[42, 50] and off[40, 50]
+    layers.clear_stairs()
+    assert traversable_mask(layers, allow_unknown=False, stairs=False)[50, 50]
