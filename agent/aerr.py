@@ -130,6 +130,7 @@ TRANSITIONS: dict[tuple[Mode, str], Mode] = {
 }
 
 
+_STAIR_CUES = ("stairs", "railing")  # detections kept by StairSightings (a railing fences a flight going down)
 _STAIR_SEARCH = ("stair_sighting", "stair_keypoint")  # stage-2 places of S_rem, visited then looked around
 
 _SWEEP = (Action.TURN_LEFT, Action.TURN_RIGHT, Action.TURN_RIGHT, Action.TURN_LEFT)  # one turn either side and back
@@ -191,6 +192,9 @@ class AgentState:
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     look_queue: list[Action] = field(default_factory=list)  # a tilted look at a flight's head (S_rem)
     sighting_down: bool = False  # the stair sighting being visited is a flight's head (going down)
+    visit_entry: tuple[tuple[float, float], NDArray[np.float64]] | None = None  # (queued stairs xy, mapped entry xy), m
+    visit_goal: tuple[float, float] = (0.0, 0.0)  # where that staircase visit walks (xy m, `_visit_entry`)
+    railing_focus_choices: dict[int, int] = field(default_factory=dict)  # floor -> frontier choices beside a railing
     inspect_xy: tuple[float, float] | None = None
     inspect_queue: list[Action] = field(default_factory=list)
     inspect_steps: int = 0
@@ -372,13 +376,14 @@ class AerrAgent:
             score = float(self.scorer.score(obs, s.target))
             fuse_frame_in_place(layers.value, layers.confidence, layers.frame, ctx.xy, ctx.yaw, ctx.hfov, score, visible,
                                 origin, self.config.value_map)
-        # One detector call for the target and, for S_rem's stair search, stairs.
+        # One detector call for the target and, for S_rem's stair search, stairs and railings.
         stairs_wanted = self.config.use_reminiscing and layers is not None and s.floor_id is not None
-        for detection in self.detector.detect(obs, [s.target, "stairs"] if stairs_wanted else [s.target]):
+        for detection in self.detector.detect(obs, [s.target, *_STAIR_CUES] if stairs_wanted else [s.target]):
             if detection.mask is None:
                 continue
-            if stairs_wanted and detection.category == "stairs" and s.target != "stairs":
-                self.stair_sightings.add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, s.floor_id, layers.z_m)  # type: ignore[union-attr]
+            if stairs_wanted and detection.category in _STAIR_CUES and s.target not in _STAIR_CUES:
+                add = self.stair_sightings.add if detection.category == "stairs" else self.stair_sightings.add_railing
+                add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, s.floor_id, layers.z_m)  # type: ignore[union-attr]
                 continue
             self.targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
                                        detection.score, s.step, s.floor_id)
@@ -642,24 +647,44 @@ class AerrAgent:
         turn = Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT
         return [turn] * turns + [Action.LOOK_DOWN, *_SWEEP, Action.LOOK_UP]
 
+    def _frontier_distances(self, ctx: _Step, xy: NDArray[np.float64], allow_unknown: bool) -> NDArray[np.float64]:
+        """Geodesic distances (m) from the agent to (N, 2) points on this floor, off the stairs, within
+        `search_radius_m` (a window the size of the explored area, not the whole grid); inf where no
+        path. allow_unknown: unknown cells count as free (else only the known map)."""
+        layers = ctx.layers
+        assert layers is not None
+        traversable = traversable_mask(layers, allow_unknown=allow_unknown, stairs=False)
+        start = nearest_traversable(traversable, layers.frame, ctx.xy, 0.6)
+        field_ = distance_field(traversable, layers.frame, start if start is not None else ctx.xy, self.config.search_radius_m)
+        i, j, inside = layers.frame.ij_from_xy(xy)
+        shape = layers.frame.shape
+        return np.where(inside, field_.dist_m[np.clip(i, 0, shape[0] - 1), np.clip(j, 0, shape[1] - 1)], np.inf)
+
     def _choose(self, ctx: _Step, frontiers: list[Frontier]) -> FrontierChoice | None:
         """Fast thinking (argmax J), the baselines' rules, or slow thinking at a doorframe."""
         s, c, layers = self.state, self.config, ctx.layers
         assert layers is not None
         xy = np.array([f.xy_m for f in frontiers])
-        # Frontier targets are explored free cells: rank them by geodesics on the known map
-        # (a window the size of the explored area, not the whole grid).
-        traversable = traversable_mask(layers, allow_unknown=False, stairs=False)
-        start = nearest_traversable(traversable, layers.frame, ctx.xy, 0.6)
-        field_ = distance_field(traversable, layers.frame, start if start is not None else ctx.xy, c.search_radius_m)
-        i, j, inside = layers.frame.ij_from_xy(xy)
-        d = np.where(inside, field_.dist_m[np.clip(i, 0, layers.frame.shape[0] - 1), np.clip(j, 0, layers.frame.shape[1] - 1)], np.inf)
+        # Frontier targets are explored free cells: rank them by geodesics on the known map.
+        d = self._frontier_distances(ctx, xy, allow_unknown=False)
         reachable = np.isfinite(d)
-        if reachable.any() and not reachable.all():
-            # Frontiers seen through a gap the agent cannot pass (a window, a railing) would each
-            # cost max_steps_per_goal steps: choose among those reachable on the known map.
-            frontiers = [f for f, ok in zip(frontiers, reachable, strict=True) if ok]
-            xy, d = xy[reachable], d[reachable]
+        keep = reachable if reachable.any() else np.ones(len(frontiers), bool)
+        # Frontiers seen through a gap the agent cannot pass (a window, a railing) would each
+        # cost max_steps_per_goal steps: choose among those reachable on the known map.
+        if (rails := self._railing_cells(ctx)) is not None:
+            beside = np.hypot(xy[:, None, 0] - rails[None, :, 0], xy[:, None, 1] - rails[None, :, 1]).min(axis=1)
+            if (near := beside <= c.railing_focus_radius_m).any():
+                # ... except beside a railing: the way to its gap runs between the railing's end and a
+                # wall, seen only edge-on from afar (house 206 episode 8), so unknown cells count as free.
+                keep = near & reachable if (near & reachable).any() else near
+                if not (near & reachable).any():
+                    d = self._frontier_distances(ctx, xy, allow_unknown=True)
+                floor = s.floor_id or 0  # _railing_cells holds only on a floor
+                s.railing_focus_choices[floor] = s.railing_focus_choices.get(floor, 0) + 1
+                ctx.events.append("railing_focus")
+        if not keep.all():
+            frontiers = [f for f, ok in zip(frontiers, keep, strict=True) if ok]
+            xy, d = xy[keep], d[keep]
         d = np.where(np.isfinite(d), d, 2 * c.search_radius_m)
         s.frontiers_seen = max(s.frontiers_seen, len(frontiers))
         if c.selection == "nearest_frontier":
@@ -1088,7 +1113,7 @@ class AerrAgent:
                 if stair is None:
                     s.reminisce_queue.pop(0)
                     continue
-                entry = np.array(stair.entry_from(s.floor_id)[:2])
+                entry = self._visit_entry(ctx, xy, stair)
                 near = math.dist(ctx.xy, entry) <= self.config.stairs_near_m
                 s.stairs_near_steps = s.stairs_near_steps + 1 if near else 0
                 # At the entry, on the stairs, or near it and blocked (an entry mapped against a wall,
@@ -1152,6 +1177,25 @@ class AerrAgent:
             return None, "new_frontiers"
         return None, "exhausted"
 
+    def _visit_entry(self, ctx: _Step, queued_xy: tuple[float, float], stair: StairDetection) -> NDArray[np.float64]:
+        """The point (world xy, m) a staircase visit walks to: the known-map cell off the flight
+        nearest the mapped entry that the agent can reach (the entry itself when none lies within
+        1 m), kept while the mapped entry moves less than `stairs_entry_keep_m`.
+
+        House 207 episode 8: the entry, mapped against a wall and re-estimated each frame, swung
+        0.26 m between a cell on the known map and one snapped beyond the wall into the unknown,
+        reached around the house; the agent turned toward each in turn for 135 steps."""
+        s, layers = self.state, ctx.layers
+        entry = np.array(stair.entry_from(s.floor_id)[:2], float)
+        kept = s.visit_entry
+        if kept is None or kept[0] != queued_xy or math.dist(kept[1], entry) > self.config.stairs_entry_keep_m:
+            near = None if layers is None else nearest_reachable(
+                traversable_mask(layers, allow_unknown=False, stairs=False), layers.frame, ctx.xy, entry, 1.0)
+            goal = entry if near is None else near
+            s.visit_entry = kept = (queued_xy, entry)
+            s.visit_goal = (float(goal[0]), float(goal[1]))
+        return np.array(s.visit_goal)
+
     def _reopen(self, ctx: _Step) -> bool:
         """Part of S_rem. Once per floor, while `reopen_min_steps_left` steps remain: forget the dropped
         frontiers, failed goals and failed stairs (most were dropped for a blocked path or a
@@ -1213,17 +1257,38 @@ class AerrAgent:
                     plan.append(("stair_keypoint", (float(kp.xy_m[0]), float(kp.xy_m[1]))))
         return plan
 
+    def _known_flight_xy(self, floor_id: int) -> list[tuple[float, float]]:
+        """Points (world xy, m) of this floor's mapped flights (treads, corners, centre) and failed stairs."""
+        known: list[tuple[float, float]] = list(self.state.failed_stairs)
+        for st in self.mapper.stairs_from(floor_id):
+            known += [tuple(p) for p in st.footprint_xy_m] + [tuple(st.center_xy_m)]
+            if st.treads_xyz_m is not None:
+                known += [tuple(p) for p in st.treads_xyz_m[:, :2]]
+        return known
+
     def _stair_sighting(self) -> Sighting | None:
         """Where stairs were detected on this floor but no staircase is mapped or was tried."""
         s = self.state
         if not self.config.use_reminiscing or s.floor_id is None:
             return None
-        known: list[tuple[float, float]] = list(s.failed_stairs)
-        for st in self.mapper.stairs_from(s.floor_id):  # a mapped flight's treads and corners
-            known += [tuple(p) for p in st.footprint_xy_m] + [tuple(st.center_xy_m)]
-            if st.treads_xyz_m is not None:
-                known += [tuple(p) for p in st.treads_xyz_m[:, :2]]
-        return self.stair_sightings.goal(s.floor_id, known)
+        return self.stair_sightings.goal(s.floor_id, self._known_flight_xy(s.floor_id))
+
+    def _railing_cells(self, ctx: _Step) -> NDArray[np.float64] | None:
+        """Railing cells (N, 2 world xy, m) to explore beside: the floor budget is spent, no flight to
+        another floor or stair sighting is known here, and a railing not of a mapped flight was
+        seen. The treads below a railing show only through its gap, which exploration beside
+        it reaches; then the sighting ends the floor's exploration. None when that does not hold,
+        or after `railing_focus_max_choices` such choices on the floor."""
+        s, c = self.state, self.config
+        if not c.use_reminiscing or s.floor_id is None or c.floor_budget_steps <= 0:
+            return None
+        if (s.floor_explore_steps.get(s.floor_id, 0) < c.floor_budget_steps or s.floor_id in s.explored_floors | s.left_early
+                or s.railing_focus_choices.get(s.floor_id, 0) >= c.railing_focus_max_choices):
+            return None
+        if self._stairs_to_try(ctx) or self._stair_sighting() is not None:
+            return None
+        rails = self.stair_sightings.railing_xy(s.floor_id, self._known_flight_xy(s.floor_id))
+        return rails if len(rails) else None
 
     def _reachable_near(self, ctx: _Step, xy: tuple[float, float]) -> NDArray[np.float64]:
         """The reachable cell nearest `xy` within 1.5 m (xy itself when none): stairs are no place to stand."""

@@ -102,6 +102,12 @@ class AerrConfig(BaseModel):
         description="Steps to reach a staircase's entry before trying other stairs: a house's far side is 15 m "
                     "(60 steps of 0.25 m) away, twice that with turns and detours.",
     )
+    stairs_entry_keep_m: float = Field(
+        default=1.0, gt=0,
+        description="A staircase visit keeps walking to the entry it aimed at while the mapped entry moves less "
+                    "than this (m): each frame re-estimates the flight, and a few cm can move the goal to the "
+                    "other side of an obstacle.",
+    )
     stairs_near_m: float = Field(default=1.0, gt=0, description="Within this of a staircase's entry (m) the agent is near it.")
     stairs_near_max_steps: int = Field(
         default=6, ge=1,
@@ -133,6 +139,17 @@ class AerrConfig(BaseModel):
         description="Exploration steps on a floor after which, once a staircase to an unexplored floor is known, "
                     "the agent reminisces and changes floors (0: only when no frontiers remain, as the paper "
                     "states; in a 500-step budget that leaves too little for the next floor).",
+    )
+    railing_focus_radius_m: float = Field(
+        default=2.0, gt=0,
+        description="Once the floor budget is spent with no flight known but a railing seen, only frontiers this "
+                    "close to a railing cell are chosen (m): the gap into the well it fences lies at an end of it, "
+                    "and the railing seen may be the far side of the well, a flight's width (about 1 m) away.",
+    )
+    railing_focus_max_choices: int = Field(
+        default=20, ge=0,
+        description="Frontier choices beside a railing per floor at most (a railing may fence a landing, not a "
+                    "flight): choices come every replan_every_steps, so 20 are about 80 steps.",
     )
     replan_every_steps: int = Field(
         default=4, ge=1,

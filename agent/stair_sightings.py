@@ -13,6 +13,11 @@ there once the floor budget is spent (`AerrAgent._reminisce_plan`) and looks, le
 foot, tilted down at a head (a level camera sees the floor only from 1.4 m out, and the
 treads below a head not at all), so that the geometric detector sees the treads from the
 place it needs.
+
+A railing fences a flight going down (the treads below its head are seen only through the
+railing's gap): its points up to `railing_max_height_m` above the floor are kept too, per
+floor and cell, so that the agent can explore beside it once the floor budget is spent
+(`AerrAgent._railing_cells`).
 """
 
 from __future__ import annotations
@@ -40,6 +45,11 @@ class StairSightingConfig(BaseModel):
     min_cell_points: int = Field(default=3, ge=1, description="Points a cell needs to be a sighting.")
     visited_radius_m: float = Field(default=1.5, gt=0, description="Sightings this close to a visited one are done (m).")
     max_visits: int = Field(default=2, ge=0, description="Sightings visited per floor at most (each costs a walk and a look).")
+    railing_max_height_m: float = Field(
+        default=1.3, gt=0,
+        description="Railing points this high above the floor or less count (m): a guard rail stands 0.9–1.1 m "
+                    "high on the floor whose flight goes down; the railing of the floor above is a storey up.",
+    )
 
 
 _OFFSET = 1 << 20  # cells added to (i, j) so that the packed keys stay non-negative
@@ -61,6 +71,38 @@ class StairSightings:
     config: StairSightingConfig = field(default_factory=StairSightingConfig)
     cells: dict[int, dict[tuple[int, int, int], list[float]]] = field(default_factory=dict)
     visited: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+    railings: dict[int, dict[tuple[int, int], int]] = field(default_factory=dict)  # floor -> (i, j) -> points
+
+    def add_railing(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
+                    T_world_cam: NDArray[np.float64], floor_id: int, floor_z_m: float) -> int:
+        """Keep the points of one railing detection's (H, W) mask standing on this floor (heights
+        `min_rise_m` to `railing_max_height_m`); returns how many counted."""
+        c = self.config
+        points, valid = backproject_depth(depth_m, K, T_world_cam, c.stride_px, c.max_depth_m)
+        pts = points[valid & mask[:: c.stride_px, :: c.stride_px]]
+        rise = pts[:, 2] - floor_z_m
+        pts = pts[(rise >= c.min_rise_m) & (rise <= c.railing_max_height_m)]
+        if len(pts) == 0:
+            return 0
+        cells, counts = np.unique(np.floor(pts[:, :2] / c.cell_m).astype(np.int64), axis=0, return_counts=True)
+        grid = self.railings.setdefault(floor_id, {})
+        for (i, j), n in zip(cells.tolist(), counts.tolist(), strict=True):
+            grid[(i, j)] = grid.get((i, j), 0) + n
+        return len(pts)
+
+    def railing_xy(self, floor_id: int, avoid_xy_m: list[tuple[float, float]] | None = None,
+                   avoid_radius_m: float = 2.5) -> NDArray[np.float64]:
+        """(N, 2) centres (world xy, m) of the railing cells of a floor with `min_cell_points`, leaving
+        out those within `avoid_radius_m` of `avoid_xy_m` (a mapped flight's railing)."""
+        c = self.config
+        grid = self.railings.get(floor_id, {})
+        ij = np.array([k for k, n in grid.items() if n >= c.min_cell_points], float).reshape(-1, 2)
+        xy = (ij + 0.5) * c.cell_m
+        done = np.array(list(avoid_xy_m or []), float).reshape(-1, 2)
+        if len(xy) and len(done):
+            near = np.hypot(xy[:, None, 0] - done[None, :, 0], xy[:, None, 1] - done[None, :, 1]).min(axis=1)
+            xy = xy[near > avoid_radius_m]
+        return xy
 
     def add(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
             T_world_cam: NDArray[np.float64], floor_id: int, floor_z_m: float) -> int:
