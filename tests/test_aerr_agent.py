@@ -792,3 +792,60 @@ def test_off_the_stairs_the_follower_keeps_clear_of_a_flight_but_may_step_off_it
         assert not agent._follower_obstacles(layers, ctx.xy, stairs=True)[i0 + 15, j0]  # climbing: a way through
     finally:
         layers.stairs[:] = saved
+
+
+def test_a_railing_keeps_exploration_beside_it_once_the_floor_budget_is_spent(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    s, c = agent.state, agent.config
+    agent.mapper.stairs = []
+    agent.stair_sightings.cells.clear()
+    agent.stair_sightings.railings.clear()
+    s.mode, s.goal, s.slow_hold = Mode.EXPLORE, None, 0
+    s.last_slow_step = s.step  # fast thinking only
+    frontiers = agent._frontiers(ctx)
+    free = agent._choose(ctx, frontiers)
+    assert free is not None and "railing_focus" not in ctx.events
+    far = max(frontiers, key=lambda f: math.dist(f.xy_m, free.xy_m))
+    assert math.dist(far.xy_m, free.xy_m) > 2 * c.railing_focus_radius_m, "the test needs frontiers apart"
+    rail = (far.xy_m[0] + 0.3, far.xy_m[1])
+    cell = agent.stair_sightings.config.cell_m
+    agent.stair_sightings.railings[s.floor_id] = {(int(rail[0] // cell), int(rail[1] // cell)): 50}
+
+    s.floor_explore_steps[s.floor_id] = c.floor_budget_steps - 1
+    assert agent._railing_cells(ctx) is None, "budget not spent yet"
+    s.floor_explore_steps[s.floor_id] = c.floor_budget_steps
+    focused = agent._choose(ctx, frontiers)
+    assert "railing_focus" in ctx.events
+    assert focused is not None and math.dist(focused.xy_m, rail) <= c.railing_focus_radius_m + cell
+
+    agent.mapper.stairs = [_stair_at(ctx.xy + np.array([2.0, 0.0]), s.floor_id, None)]
+    assert agent._railing_cells(ctx) is None, "a flight to another floor is known: the budget sends the agent there"
+    agent.mapper.stairs = []
+    s.railing_focus_choices[s.floor_id] = c.railing_focus_max_choices
+    assert agent._railing_cells(ctx) is None, "choices beside a railing are capped"
+
+
+def test_a_stair_visit_keeps_its_goal_while_the_mapped_entry_jitters(world) -> None:
+    from dataclasses import replace
+
+    from aerrnav.planning.paths import traversable_mask
+
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    layers = ctx.layers
+    assert layers is not None
+    stair = _stair_at(ctx.xy + np.array([1.0, 0.0]), agent.state.floor_id, None)
+    x, y, z = stair.bottom_entry_xyz_m  # type: ignore[misc]
+    queued = (x + 0.5, y + 0.5)
+    goal = agent._visit_entry(ctx, queued, stair)
+    i, j, _ = layers.frame.ij_from_xy(goal[None])
+    assert traversable_mask(layers, allow_unknown=False, stairs=False)[i[0], j[0]], "a known cell off the flight"
+    assert math.dist(goal, (x, y)) <= 1.0 + layers.frame.cell_m
+    jittered = replace(stair, bottom_entry_xyz_m=(x, y + 0.3, z))
+    assert np.allclose(agent._visit_entry(ctx, queued, jittered), goal)
+    moved = replace(stair, bottom_entry_xyz_m=(x - 2.0, y, z))
+    assert not np.allclose(agent._visit_entry(ctx, queued, moved), goal)
+    assert agent.state.visit_entry is not None and agent.state.visit_entry[0] == queued

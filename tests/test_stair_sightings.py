@@ -66,3 +66,32 @@ def test_points_on_the_floor_or_a_storey_away_do_not_count() -> None:
     assert sightings.goal(0) is None
     flat = np.zeros((H, W), bool)
     assert sightings.add(flat, depth, K, T_WORLD_CAM, 0, 0.0) == 0
+
+
+def _rail_face(wall_x_m: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Depth of a wall at x = wall_x_m and the mask of a 1 m high guard rail on it, y in [−1, 1] m."""
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    y = -(u - W / 2) / F * wall_x_m
+    z = 0.88 - (v - H / 2) / F * wall_x_m
+    return np.full((H, W), wall_x_m, np.float32), (np.abs(y) <= 1.0) & (z >= 0.0) & (z <= 1.0)
+
+
+def test_railing_cells_on_this_floor_are_kept_a_storey_up_not() -> None:
+    depth, mask = _rail_face()
+    sightings = StairSightings(StairSightingConfig(stride_px=1))
+    assert sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, floor_z_m=0.0) > 0
+    xy = sightings.railing_xy(0)
+    assert len(xy) >= 4 and np.all(np.abs(xy[:, 0] - 2.0) <= 0.25) and np.all(np.abs(xy[:, 1]) <= 1.25)
+    assert sightings.goal(0) is None, "a railing is no stair sighting"
+    assert sightings.add_railing(mask, depth, K, T_WORLD_CAM, 1, floor_z_m=-3.0) == 0  # the floor above's railing
+    assert len(sightings.railing_xy(1)) == 0
+
+
+def test_railing_cells_near_a_known_flight_are_left_out() -> None:
+    depth, mask = _rail_face()
+    sightings = StairSightings(StairSightingConfig(stride_px=1))
+    sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    assert len(sightings.railing_xy(0, avoid_xy_m=[(2.0, 0.0)], avoid_radius_m=2.5)) == 0
+    kept = sightings.railing_xy(0, avoid_xy_m=[(2.0, 0.0)], avoid_radius_m=0.5)
+    assert 0 < len(kept) < len(sightings.railing_xy(0))
+    assert np.all(np.hypot(kept[:, 0] - 2.0, kept[:, 1]) > 0.5)
