@@ -602,6 +602,7 @@ class AerrAgent:
         if s.floor_id is not None:
             spent = s.floor_explore_steps[s.floor_id] = s.floor_explore_steps.get(s.floor_id, 0) + 1
             if (0 < c.floor_budget_steps <= spent and s.floor_id not in s.explored_floors | s.left_early
+                    and c.K_max - s.step >= c.floor_change_min_steps_left
                     and (self._stairs_to_try(ctx) or self._stair_sighting() is not None)):
                 s.budget_reminisce = True
                 return None, "floor_budget_spent"

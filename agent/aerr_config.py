@@ -140,6 +140,12 @@ class AerrConfig(BaseModel):
                     "the agent reminisces and changes floors (0: only when no frontiers remain, as the paper "
                     "states; in a 500-step budget that leaves too little for the next floor).",
     )
+    floor_change_min_steps_left: int = Field(
+        default=100, ge=0,
+        description="The floor budget sends the agent to another floor only while this many steps remain: the "
+                    "walk to the stairs, the climb and the look around on arrival take 60–100 steps, so later the "
+                    "floor is explored on (house 206 episode 8 left its floor with 69 steps left, 6 m from the goal).",
+    )
     railing_focus_radius_m: float = Field(
         default=2.0, gt=0,
         description="Once the floor budget is spent with no flight known but a railing seen, only frontiers this "

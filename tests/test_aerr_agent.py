@@ -849,3 +849,17 @@ def test_a_stair_visit_keeps_its_goal_while_the_mapped_entry_jitters(world) -> N
     moved = replace(stair, bottom_entry_xyz_m=(x - 2.0, y, z))
     assert not np.allclose(agent._visit_entry(ctx, queued, moved), goal)
     assert agent.state.visit_entry is not None and agent.state.visit_entry[0] == queued
+
+
+def test_the_floor_budget_keeps_the_agent_on_its_floor_near_the_end(world) -> None:
+    agent, obs = _agent(world)
+    obs = _warm(agent, world[1], obs, 14)
+    ctx = _ctx(agent, obs)
+    s, c = agent.state, agent.config
+    s.mode, s.goal = Mode.EXPLORE, None
+    agent.mapper.stairs = [_stair_at(ctx.xy + np.array([2.0, 0.0]), s.floor_id, None)]
+    s.floor_explore_steps[s.floor_id] = c.floor_budget_steps
+    s.step = c.K_max - c.floor_change_min_steps_left + 1  # too few steps left for a floor change
+    assert agent._explore(ctx)[1] != "floor_budget_spent"
+    s.goal, s.step = None, c.K_max - c.floor_change_min_steps_left - 1
+    assert agent._explore(ctx) == (None, "floor_budget_spent")
