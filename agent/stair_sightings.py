@@ -23,6 +23,7 @@ floor and cell, so that the agent can explore beside it once the floor budget is
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from aerrnav.mapping3d.points import backproject_depth
@@ -72,13 +73,26 @@ class StairSightings:
     cells: dict[int, dict[tuple[int, int, int], list[float]]] = field(default_factory=dict)
     visited: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
     railings: dict[int, dict[tuple[int, int], int]] = field(default_factory=dict)  # floor -> (i, j) -> points
+    _last_frame: tuple[Any, ...] | None = field(default=None, repr=False)  # (depth, K, T, points, valid) of the last frame
+
+    def _points(self, depth_m: NDArray[np.float32], K: NDArray[np.float64],
+                T_world_cam: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """The frame's back-projected points (world m) and their validity, computed once for the
+        stairs and the railing detections of one frame (the same arrays)."""
+        last = self._last_frame
+        if (last is not None and last[0] is depth_m and np.array_equal(last[1], K)
+                and np.array_equal(last[2], T_world_cam)):  # a depth buffer refilled in place has a new pose
+            return last[3], last[4]
+        points, valid = backproject_depth(depth_m, K, T_world_cam, self.config.stride_px, self.config.max_depth_m)
+        self._last_frame = (depth_m, K.copy(), T_world_cam.copy(), points, valid)
+        return points, valid
 
     def add_railing(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
                     T_world_cam: NDArray[np.float64], floor_id: int, floor_z_m: float) -> int:
         """Keep the points of one railing detection's (H, W) mask standing on this floor (heights
         `min_rise_m` to `railing_max_height_m`); returns how many counted."""
         c = self.config
-        points, valid = backproject_depth(depth_m, K, T_world_cam, c.stride_px, c.max_depth_m)
+        points, valid = self._points(depth_m, K, T_world_cam)
         pts = points[valid & mask[:: c.stride_px, :: c.stride_px]]
         rise = pts[:, 2] - floor_z_m
         pts = pts[(rise >= c.min_rise_m) & (rise <= c.railing_max_height_m)]
@@ -108,7 +122,7 @@ class StairSightings:
             T_world_cam: NDArray[np.float64], floor_id: int, floor_z_m: float) -> int:
         """Keep the stair points of one detection's (H, W) mask; returns how many counted."""
         c = self.config
-        points, valid = backproject_depth(depth_m, K, T_world_cam, c.stride_px, c.max_depth_m)
+        points, valid = self._points(depth_m, K, T_world_cam)
         pts = points[valid & mask[:: c.stride_px, :: c.stride_px]]
         rise = pts[:, 2] - floor_z_m
         keep = (np.abs(rise) >= c.min_rise_m) & (np.abs(rise) <= c.max_rise_m)

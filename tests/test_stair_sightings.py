@@ -95,3 +95,20 @@ def test_railing_cells_near_a_known_flight_are_left_out() -> None:
     kept = sightings.railing_xy(0, avoid_xy_m=[(2.0, 0.0)], avoid_radius_m=0.5)
     assert 0 < len(kept) < len(sightings.railing_xy(0))
     assert np.all(np.hypot(kept[:, 0] - 2.0, kept[:, 1]) > 0.5)
+
+
+def test_one_frame_is_back_projected_once_for_stairs_and_railings(monkeypatch) -> None:
+    import aerrnav.agent.stair_sightings as module
+
+    calls = []
+    real = module.backproject_depth
+    monkeypatch.setattr(module, "backproject_depth", lambda *a: calls.append(1) or real(*a))
+    depth, mask = _rail_face()
+    sightings = StairSightings(StairSightingConfig(stride_px=1))
+    sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    assert len(calls) == 1
+    moved = T_WORLD_CAM.copy()
+    moved[0, 3] = 1.0
+    sightings.add_railing(mask, depth, K, moved, 0, 0.0)  # the same buffer, another pose: a new frame
+    assert len(calls) == 2 and np.all(np.abs(sightings.railing_xy(0)[:, 0] - 2.5) <= 0.75)
