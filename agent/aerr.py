@@ -20,9 +20,9 @@ Beyond the paper: a floor is left for known stairs to an unexplored floor after
 exhausted; stairs the detector saw but the geometry did not map are looked at from their
 foot (level) or head (tilted down) in S_rem's stage 2 (`stair_sightings.py`); with the
 budget spent and only a railing seen, exploration keeps beside the railing, whose gap shows
-the treads going down (`_railing_cells`); an exhausted floor reopens its dropped frontiers once before STOP; I(f) carries a travel
-cost (`ObjectiveConfig.information_travel_scale_m`); a frontier choice and its path are
-kept `replan_every_steps` steps.
+the treads going down (`_railing_cells`); an exhausted floor reopens its dropped frontiers
+once before STOP; I(f) carries a travel cost (`ObjectiveConfig.information_travel_scale_m`);
+a frontier choice and its path are kept `replan_every_steps` steps.
 """
 
 from __future__ import annotations
