@@ -193,8 +193,8 @@ class AgentState:
     failed_stairs: list[tuple[float, float]] = field(default_factory=list)
     look_queue: list[Action] = field(default_factory=list)  # a tilted look at a flight's head (S_rem)
     sighting_down: bool = False  # the stair sighting being visited is a flight's head (going down)
-    visit_entry: tuple[tuple[float, float], NDArray[np.float64]] | None = None  # (queued stairs xy, mapped entry xy), m
-    visit_goal: tuple[float, float] = (0.0, 0.0)  # where that staircase visit walks (xy m, `_visit_entry`)
+    # (queued stairs xy, mapped entry xy, where the visit walks) of a staircase visit, m (`_visit_entry`)
+    visit_entry: tuple[tuple[float, float], NDArray[np.float64], NDArray[np.float64]] | None = None
     railing_focus_choices: dict[int, int] = field(default_factory=dict)  # floor -> frontier choices beside a railing
     inspect_xy: tuple[float, float] | None = None
     inspect_queue: list[Action] = field(default_factory=list)
@@ -678,8 +678,9 @@ class AerrAgent:
             if (near := beside <= c.railing_focus_radius_m).any():
                 # ... except beside a railing: the way to its gap runs between the railing's end and a
                 # wall, seen only edge-on from afar (house 206 episode 8), so unknown cells count as free.
-                keep = near & reachable if (near & reachable).any() else near
-                if not (near & reachable).any():
+                keep = near & reachable
+                if not keep.any():
+                    keep = near
                     d = self._frontier_distances(ctx, xy, allow_unknown=True)
                 floor = s.floor_id or 0  # _railing_cells holds only on a floor
                 s.railing_focus_choices[floor] = s.railing_focus_choices.get(floor, 0) + 1
@@ -1193,10 +1194,8 @@ class AerrAgent:
         if kept is None or kept[0] != queued_xy or math.dist(kept[1], entry) > self.config.stairs_entry_keep_m:
             near = None if layers is None else nearest_reachable(
                 traversable_mask(layers, allow_unknown=False, stairs=False), layers.frame, ctx.xy, entry, 1.0)
-            goal = entry if near is None else near
-            s.visit_entry = kept = (queued_xy, entry)
-            s.visit_goal = (float(goal[0]), float(goal[1]))
-        return np.array(s.visit_goal)
+            s.visit_entry = kept = (queued_xy, entry, entry if near is None else np.asarray(near, float))
+        return kept[2].copy()
 
     def _reopen(self, ctx: _Step) -> bool:
         """Part of S_rem. Once per floor, while `reopen_min_steps_left` steps remain: forget the dropped
@@ -1287,9 +1286,12 @@ class AerrAgent:
         if (s.floor_explore_steps.get(s.floor_id, 0) < c.floor_budget_steps or s.floor_id in s.explored_floors | s.left_early
                 or s.railing_focus_choices.get(s.floor_id, 0) >= c.railing_focus_max_choices):
             return None
-        if self._stairs_to_try(ctx) or self._stair_sighting() is not None:
+        if self._stairs_to_try(ctx):
             return None
-        rails = self.stair_sightings.railing_xy(s.floor_id, self._known_flight_xy(s.floor_id))
+        known = self._known_flight_xy(s.floor_id)
+        if self.stair_sightings.goal(s.floor_id, known) is not None:  # `_stair_sighting`, its points computed once
+            return None
+        rails = self.stair_sightings.railing_xy(s.floor_id, known)
         return rails if len(rails) else None
 
     def _reachable_near(self, ctx: _Step, xy: tuple[float, float]) -> NDArray[np.float64]:
