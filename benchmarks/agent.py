@@ -1,6 +1,12 @@
 """Benchmark of the AERR agent against a nearest-frontier and a greedy-value (VLFM-like) baseline.
 
-    .venv/bin/python benchmarks/agent.py --seed 200 --houses 9 --episodes 12
+    .venv/bin/python benchmarks/agent.py --split dev     # houses 200–208, 12 episodes each: trace and debug here
+    .venv/bin/python benchmarks/agent.py --split test    # houses 3000–3014, 8 episodes each: run only to report
+
+The splits (`SPLITS`) fix the first house seed, the number of houses and the episodes per
+house; `--seed`, `--houses` and `--episodes` override them (the figures then say "custom").
+The rule, in docs/BENCHMARKS.md: the agent is traced and debugged on the dev split only; the
+test split is run to report, and its figures are the ones quoted.
 
 Generated houses of 2–3 floors, episodes with the requested inter-floor share (the share
 is kept across houses: a house whose goal categories are on every floor can have none),
@@ -24,6 +30,11 @@ import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+SPLITS = {  # split -> (first house seed, houses, episodes per house)
+    "dev": (200, 9, 12),
+    "test": (3000, 15, 8),
+}
 
 RUNS = {  # run name -> (preset, noisy detector)
     "aerr": ("aerr", False),
@@ -139,12 +150,14 @@ def summary_of(rows: list[dict]) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=200, help="Seed of the first house.")
-    parser.add_argument("--houses", type=int, default=9, help="Houses (2–3 floors).")
-    parser.add_argument("--episodes", type=int, default=12, help="Episodes per house.")
+    parser.add_argument("--split", choices=sorted(SPLITS), default="dev",
+                        help="Houses and episodes: dev (trace and debug here) or test (run only to report).")
+    parser.add_argument("--seed", type=int, default=None, help="Seed of the first house (overrides the split's).")
+    parser.add_argument("--houses", type=int, default=None, help="Houses, 2–3 floors (overrides the split's).")
+    parser.add_argument("--episodes", type=int, default=None, help="Episodes per house (overrides the split's).")
     parser.add_argument("--inter-floor-share", type=float, default=0.5, help="Wanted share of inter-floor episodes.")
-    parser.add_argument("--width", type=int, default=160, help="Image width (px) of the agent's camera.")
-    parser.add_argument("--height", type=int, default=120, help="Image height (px).")
+    parser.add_argument("--width", type=int, default=320, help="Image width (px) of the agent's camera.")
+    parser.add_argument("--height", type=int, default=240, help="Image height (px).")
     parser.add_argument("--runs", default=",".join(RUNS), help="Comma-separated runs: " + ", ".join(RUNS))
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
     parser.add_argument("--timing-episodes", type=int, default=2,
@@ -153,6 +166,7 @@ def main() -> None:
     parser.add_argument("--summarize", type=Path, default=None,
                         help="Only report on an existing per-episode JSONL (a run cut short): the houses every run finished.")
     args = parser.parse_args()
+    resolve_split(args)
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     runs = [r for r in args.runs.split(",") if r]
     t0 = time.time()
@@ -172,6 +186,16 @@ def main() -> None:
         timing = timing_pass(houses[0][0], houses[0][1][: args.timing_episodes], ["aerr", "greedy_value"],
                              args.width, args.height)
     report(results, runs, args, t0, timing)
+
+
+def resolve_split(args: argparse.Namespace) -> None:
+    """Fill `seed`, `houses` and `episodes` from the split; any of them given makes it "custom"."""
+    seed, houses, episodes = SPLITS[args.split]
+    if any(v is not None for v in (args.seed, args.houses, args.episodes)):
+        args.split = "custom"
+    args.seed = seed if args.seed is None else args.seed
+    args.houses = houses if args.houses is None else args.houses
+    args.episodes = episodes if args.episodes is None else args.episodes
 
 
 def _image_px(rows: list[dict]) -> list[int] | None:
@@ -227,6 +251,8 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
     for name, value in ratios.items():
         print(f"{name}: {value:.2f}")
     figures = {
+        "split": getattr(args, "split", None),
+        "first_house_seed": args.seed, "houses": args.houses,
         "episodes": summaries.get("aerr", {}).get("episodes", 0),
         "inter_floor_share": (summaries["aerr"]["inter_floor_episodes"] / max(1, summaries["aerr"]["episodes"]))
         if "aerr" in summaries else 0.0,
