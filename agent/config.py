@@ -23,8 +23,8 @@ class RunConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    agent: Literal["oracle", "aerr", "exp", "exp_rec", "exp_rem", "fixed_no_mllm", "dynamic_no_mllm",
-                   "nearest_frontier", "greedy_value"] = Field(
+    agent: Literal["oracle", "aerr", "exp", "exp_rec", "exp_rem", "semantic_only", "uncertainty_only", "fixed_no_mllm",
+                   "fixed_mllm", "dynamic_no_mllm", "nearest_frontier", "greedy_value"] = Field(
         "oracle", description="Which agent runs the episodes: the oracle or an AERR preset (agent/aerr_config.py)."
     )
     noisy_detector: bool = Field(False, description="AERR presets: the embedded detector with its noise model.")

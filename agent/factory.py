@@ -5,19 +5,23 @@ from __future__ import annotations
 from aerrnav.agent.evaluation import Agent
 from aerrnav.datasets.scene import Scene
 
-AGENT_NAMES = ("oracle", "aerr", "exp", "exp_rec", "exp_rem", "fixed_no_mllm", "dynamic_no_mllm", "nearest_frontier",
-               "greedy_value")
+AGENT_NAMES = ("oracle", "aerr", "exp", "exp_rec", "exp_rem", "semantic_only", "uncertainty_only", "fixed_no_mllm",
+               "fixed_mllm", "dynamic_no_mllm", "nearest_frontier", "greedy_value")
 
 
-def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, seed: int = 0) -> Agent:
+def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, seed: int = 0,
+                    strict: bool = False) -> Agent:
     """An AERR preset (`aerr_config.PRESETS`) on the embedded backends.
 
     The embedded detector, scorer, room classifier and tagger read the simulator's semantic
     image with the scene's instance → category annotation (the semantic sensor); the
     reasoner answers from co-occurrence priors. The noisy detector uses `DetectorNoise()`.
+    strict: a mode's exception is raised, not counted (`AerrConfig.strict`).
     """
     from aerrnav.agent.aerr import AerrAgent
     from aerrnav.agent.aerr_config import PRESETS
+    from aerrnav.agent.parts import build_episode_parts
+    from aerrnav.agent.perceive import Backends
     from aerrnav.agent.perception import (
         CommonsenseReasoner,
         DetectorNoise,
@@ -31,5 +35,7 @@ def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, see
         raise ValueError(f"unknown agent preset {preset!r}; known: {', '.join(PRESETS)}")
     categories = {k: v.category for k, v in scene.instances.items()}
     noise = DetectorNoise() if noisy_detector else DetectorNoise.perfect()
-    return AerrAgent(PRESETS[preset], SemanticDetector(categories, noise, seed), SemanticScorer(categories),
-                     SemanticRoomClassifier(categories), SemanticTagger(categories), CommonsenseReasoner(), categories)
+    backends = Backends(SemanticDetector(categories, noise, seed), SemanticScorer(categories),
+                        SemanticRoomClassifier(categories), SemanticTagger(categories), CommonsenseReasoner(), categories)
+    config = PRESETS[preset] if not strict else PRESETS[preset].model_copy(update={"strict": True})
+    return AerrAgent(config, backends, build_parts=build_episode_parts)

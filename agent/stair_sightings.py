@@ -9,7 +9,7 @@ highest stair point seen in each cell. A flight's side face reaches the floor be
 everywhere, so the lowest point says nothing; the highest one is the tread there. The
 flight's end on this floor (the foot of one going up, the head of one going down) is
 therefore the cell whose highest point is nearest the floor's level: the agent goes
-there once the floor budget is spent (`AerrAgent._reminisce_plan`) and looks, level at a
+there once the floor budget is spent (`reminisce_plan.reminisce_plan`) and looks, level at a
 foot, tilted down at a head (a level camera sees the floor only from 1.4 m out, and the
 treads below a head not at all), so that the geometric detector sees the treads from the
 place it needs.
@@ -17,7 +17,7 @@ place it needs.
 A railing fences a flight going down (the treads below its head are seen only through the
 railing's gap): its points up to `railing_max_height_m` above the floor are kept too, per
 floor and cell, so that the agent can explore beside it once the floor budget is spent
-(`AerrAgent._railing_cells`).
+(`StairSearch.railing_cells`).
 """
 
 from __future__ import annotations

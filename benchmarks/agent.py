@@ -86,11 +86,11 @@ def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
     for episode in episodes:
         agent = make_aerr_agent(scene, preset, noisy, house_seed)
         run = run_episode(sim, agent, episode, 0.1)
-        compute = [r.compute_ms for r in agent.state.records]
+        compute = [r.compute_ms for r in agent.records]
         row = run.result.to_dict() | {"run": run_name, "house": house_seed, "agent_step_ms": statistics.median(compute),
-                                      "errors": agent.state.errors, "final_mode": agent.state.mode.value,
-                                      "modes": dict(Counter(r.mode for r in agent.state.records)),
-                                      "floors_reached": sorted({r.floor_id for r in agent.state.records if r.floor_id is not None}),
+                                      "errors": agent.errors, "final_mode": agent.mode.value,
+                                      "modes": dict(Counter(r.mode for r in agent.records)),
+                                      "floors_reached": sorted({r.floor_id for r in agent.records if r.floor_id is not None}),
                                       "image_px": [width, height]}
         rows.append(row)
         with open(out_file, "a") as f:
@@ -115,7 +115,7 @@ def timing_pass(house_seed: int, episodes: list, presets: list[str], width: int,
         for episode in episodes:
             agent = make_aerr_agent(scene, preset, False, house_seed)
             run_episode(sim, agent, episode, 0.1)
-            compute += [r.compute_ms for r in agent.state.records]
+            compute += [r.compute_ms for r in agent.records]
         medians[preset] = statistics.median(compute)
     return medians
 

@@ -1,0 +1,132 @@
+"""CLIMB (paper Sec. 3.6, floor change): follow a staircase's tread line to the next floor.
+
+The line runs from the entry on this floor through the tread centres seen (lowest first when
+going up) to the far entry, or past the last tread where that is not mapped. Going down, the
+camera looks down first. The climb ends on the new floor's level at the line's end.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from aerrnav.agent.aerr_config import ClimbConfig
+from aerrnav.agent.floor_ledger import FloorLedger
+from aerrnav.agent.handoff import Handoff
+from aerrnav.agent.modes import Act, Event, act, emit
+from aerrnav.agent.motion import Motion
+from aerrnav.agent.step_context import StepContext
+from aerrnav.datasets.env import Action
+from aerrnav.mapping3d.mapper import Mapper
+from aerrnav.mapping3d.stairs import StairDetection
+from numpy.typing import NDArray
+
+AIM_OFFSETS_M = (0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45)  # sideways aim shifts, one more per blocked step
+
+
+@dataclass
+class ClimbState:
+    stair: StairDetection | None = None
+    from_floor: int | None = None
+    steps: int = 0
+    pitch: int = 0  # camera tilt in LOOK steps (< 0 down)
+    bumps: int = 0  # blocked steps on the flight
+    level_steps: int = 0  # steps in a row on the new floor's level
+
+
+def climb_line(stair: StairDetection, going_up: bool, overshoot_m: float) -> NDArray[np.float64]:
+    """World xy points to walk through: entry, tread centres, the far entry or past the far end."""
+    treads = stair.treads_xyz_m[:, :2] if stair.treads_xyz_m is not None else stair.footprint_xy_m.mean(axis=0)[None]
+    start = stair.bottom_entry_xyz_m if going_up else stair.top_entry_xyz_m
+    end = stair.top_entry_xyz_m if going_up else stair.bottom_entry_xyz_m
+    pts = treads if going_up else treads[::-1]
+    line = [np.array(start[:2])] if start is not None else []
+    line += list(pts)
+    if end is not None:
+        line.append(np.array(end[:2]))
+    else:
+        direction = pts[-1] - pts[-2] if len(pts) >= 2 else np.array([math.cos(stair.top_yaw_rad), math.sin(stair.top_yaw_rad)])
+        direction = direction / max(np.linalg.norm(direction), 1e-9)
+        line.append(pts[-1] + direction * (overshoot_m + stair.run_m))
+    return np.array(line)
+
+
+def aim_point(line: NDArray[np.float64], xy: NDArray[np.float64], arrived: bool, offset_m: float) -> NDArray[np.float64]:
+    """Where to head on the line: the first point ahead of the agent (never a passed one); past the
+    line's end but not on the new floor (treads mapped part way up), on in the flight's direction;
+    on the new floor, its end. Shifted `offset_m` sideways (left positive): seen from one side,
+    treads give a line off the flight's centre."""
+    d = np.linalg.norm(line - xy, axis=1)
+    k = int(np.argmin(d))
+    passed = k + 1 < len(line) and float(np.dot(xy - line[k], line[k + 1] - line[k])) > 0
+    aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 or passed else line[k]
+    if arrived and math.dist(xy, line[-1]) > 0.4:
+        aim = line[-1]
+    elif (not arrived and k == len(line) - 1 and len(line) >= 2
+          and (d[k] < 0.35 or float(np.dot(xy - line[-1], line[-1] - line[-2])) > 0)):
+        ahead = line[-1] - line[-2]
+        aim = xy + ahead / max(float(np.linalg.norm(ahead)), 1e-9)
+    along = line[min(k + 1, len(line) - 1)] - line[max(k - 1, 0)]
+    along = along / max(float(np.linalg.norm(along)), 1e-9)
+    return aim + offset_m * np.array([-along[1], along[0]])
+
+
+class ClimbMode:
+    """Climbs `Handoff.climb`; NEW_FLOOR on arrival, CLIMB_FAILED after `max_steps`."""
+
+    def __init__(self, config: ClimbConfig, mapper: Mapper, ledger: FloorLedger, motion: Motion, handoff: Handoff,
+                 turn_deg: float) -> None:
+        self.config, self.mapper, self.ledger, self.motion = config, mapper, ledger, motion
+        self.handoff, self.turn_deg = handoff, turn_deg
+        self.state = ClimbState()
+
+    def enter(self, ctx: StepContext) -> None:
+        order = self.handoff.climb
+        assert order is not None, "CLIMB entered without a staircase"
+        self.state = ClimbState(order.stair, order.from_floor)
+
+    def give_up(self, ctx: StepContext) -> None:
+        """Nothing to give up: CLIMB handles contact itself and ends on its step count."""
+
+    def _arrived(self, ctx: StepContext) -> bool:
+        floor = ctx.floor_id
+        return (floor is not None and floor != self.state.from_floor
+                and abs(ctx.foot_z_m - self.mapper.floor_registry.get(floor).z_m) < 0.1)
+
+    def step(self, ctx: StepContext) -> Act:
+        s, c = self.state, self.config
+        assert s.stair is not None
+        s.steps += 1
+        arrived = self._arrived(ctx)
+        fresh = [st for st in self.mapper.stairs if math.dist(st.center_xy_m, s.stair.center_xy_m) < 1.5]
+        if fresh:  # the map refines the flight while the agent climbs
+            s.stair = fresh[0]
+        going_up = s.from_floor == s.stair.lower_floor_id
+        line = climb_line(s.stair, going_up, c.overshoot_m)
+        s.level_steps = s.level_steps + 1 if arrived else 0
+        if arrived and (math.dist(ctx.xy, line[-1]) <= 0.4 or s.level_steps > c.level_max_steps):
+            if s.pitch != 0:
+                s.pitch += 1
+                return act(Action.LOOK_UP)
+            if going_up and ctx.floor_id is not None:  # the hole it came up through is no new stairwell
+                self.ledger.came_up_at[ctx.floor_id] = (float(ctx.xy[0]), float(ctx.xy[1]))
+            return emit(Event.NEW_FLOOR)
+        if not going_up and s.pitch == 0 and s.steps == 1:
+            s.pitch = -1
+            return act(Action.LOOK_DOWN)
+        if s.steps > c.max_steps:
+            if s.pitch < 0:
+                s.pitch += 1
+                return act(Action.LOOK_UP)
+            self.ledger.failed_stairs.append((float(s.stair.center_xy_m[0]), float(s.stair.center_xy_m[1])))
+            return emit(Event.CLIMB_FAILED)
+        if s.steps == 1:
+            s.bumps = 0
+        elif ctx.observation.collided and self.motion.last_action() == Action.MOVE_FORWARD:
+            s.bumps += 1
+        aim = aim_point(line, ctx.xy, arrived, AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)])
+        bearing = ctx.bearing_rad(aim)
+        if abs(bearing) > 0.5 * math.radians(self.turn_deg):
+            return act(Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT)
+        return act(Action.MOVE_FORWARD)

@@ -1,0 +1,124 @@
+"""The AERR state machine's vocabulary: modes, events, the transition table, a mode's answer.
+
+Paper Sec. 3.4 (Fig. 1): EXPLORE (fast/slow thinking), RECOVER (S_rec), REMINISCE (S_rem);
+SPIN, CLIMB, NAVIGATE and DONE are the steps between them; INSPECT (looking down into a
+hole in the floor) is beyond the paper. A mode's `step` returns an action, or an event;
+an event looks `TRANSITIONS` up and the next mode acts in the same step.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Protocol
+
+from aerrnav.agent.step_context import StepContext
+from aerrnav.datasets.env import Action
+
+
+class Mode(enum.Enum):
+    SPIN = "spin"
+    EXPLORE = "explore"
+    RECOVER = "recover"
+    REMINISCE = "reminisce"
+    CLIMB = "climb"
+    INSPECT = "inspect"
+    NAVIGATE = "navigate"
+    DONE = "done"
+
+
+class Event(enum.Enum):
+    SPIN_DONE = "spin_done"
+    TARGET_CONFIRMED = "target_confirmed"
+    STUCK = "stuck"
+    NO_FRONTIERS = "no_frontiers"
+    FLOOR_BUDGET_SPENT = "floor_budget_spent"
+    DROP_SEEN = "drop_seen"
+    INSPECTED = "inspected"
+    RECOVERED = "recovered"
+    NEW_FRONTIERS = "new_frontiers"
+    STAIRS_REACHED = "stairs_reached"
+    EXHAUSTED = "exhausted"
+    NEW_FLOOR = "new_floor"
+    CLIMB_FAILED = "climb_failed"
+    TARGET_REJECTED = "target_rejected"
+    REACHED = "reached"
+
+
+# (mode, event) -> next mode. Every transition has a test in tests/test_agent_modes.py.
+TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
+    (Mode.SPIN, Event.SPIN_DONE): Mode.EXPLORE,
+    (Mode.SPIN, Event.TARGET_CONFIRMED): Mode.NAVIGATE,
+    (Mode.EXPLORE, Event.TARGET_CONFIRMED): Mode.NAVIGATE,
+    (Mode.EXPLORE, Event.STUCK): Mode.RECOVER,
+    (Mode.EXPLORE, Event.NO_FRONTIERS): Mode.REMINISCE,
+    (Mode.EXPLORE, Event.FLOOR_BUDGET_SPENT): Mode.REMINISCE,
+    (Mode.EXPLORE, Event.DROP_SEEN): Mode.INSPECT,
+    (Mode.INSPECT, Event.INSPECTED): Mode.EXPLORE,
+    (Mode.INSPECT, Event.TARGET_CONFIRMED): Mode.NAVIGATE,
+    (Mode.RECOVER, Event.RECOVERED): Mode.EXPLORE,
+    (Mode.RECOVER, Event.TARGET_CONFIRMED): Mode.NAVIGATE,
+    (Mode.REMINISCE, Event.TARGET_CONFIRMED): Mode.NAVIGATE,
+    (Mode.REMINISCE, Event.NEW_FRONTIERS): Mode.EXPLORE,
+    (Mode.REMINISCE, Event.STAIRS_REACHED): Mode.CLIMB,
+    (Mode.REMINISCE, Event.EXHAUSTED): Mode.DONE,
+    (Mode.CLIMB, Event.NEW_FLOOR): Mode.SPIN,
+    (Mode.CLIMB, Event.CLIMB_FAILED): Mode.REMINISCE,
+    (Mode.NAVIGATE, Event.TARGET_REJECTED): Mode.EXPLORE,
+    (Mode.NAVIGATE, Event.REACHED): Mode.DONE,
+}
+
+# Modes whose blocked steps the motion component side-steps (CLIMB and RECOVER handle contact themselves).
+SIDE_STEP_MODES = frozenset({Mode.EXPLORE, Mode.NAVIGATE, Mode.REMINISCE, Mode.INSPECT})
+
+
+class TransitionError(RuntimeError):
+    """A mode answered an event the transition table has no entry for."""
+
+
+def next_mode(mode: Mode, event: Event) -> Mode:
+    """The mode `event` leads to from `mode` (TransitionError when the table has none)."""
+    try:
+        return TRANSITIONS[(mode, event)]
+    except KeyError:
+        raise TransitionError(f"no transition from {mode.value} on {event.value}") from None
+
+
+@dataclass(frozen=True)
+class Act:
+    """A mode's answer: an action this step, or an event that hands the step to another mode."""
+
+    action: Action | None = None
+    event: Event | None = None
+
+
+def act(action: Action) -> Act:
+    return Act(action=action)
+
+
+def emit(event: Event) -> Act:
+    return Act(event=event)
+
+
+class ModeHandler(Protocol):
+    """One mode: `enter` when the machine switches to it, `step` every step it is current,
+    `give_up` when locomotion gives the current movement goal up (repeated bumps)."""
+
+    def enter(self, ctx: StepContext) -> None: ...
+
+    def step(self, ctx: StepContext) -> Act: ...
+
+    def give_up(self, ctx: StepContext) -> None: ...
+
+
+class DoneMode:
+    """DONE: STOP, every step."""
+
+    def enter(self, ctx: StepContext) -> None:
+        """Nothing to set up."""
+
+    def step(self, ctx: StepContext) -> Act:
+        return act(Action.STOP)
+
+    def give_up(self, ctx: StepContext) -> None:
+        """Nothing to give up."""

@@ -1,0 +1,62 @@
+"""The perception step (paper Sec. 3.3): value map, target and stair detections, doorway keypoints."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from aerrnav.agent.aerr_config import AerrConfig
+from aerrnav.agent.perception import Detector, ImageTextScorer, ObjectTagger, Reasoner, RoomClassifier
+from aerrnav.agent.stair_sightings import StairSightings
+from aerrnav.agent.step_context import StepContext
+from aerrnav.agent.targets import TargetMemory
+from aerrnav.mapping3d.doors import DoorDetection
+from aerrnav.planning.information import fov_window
+from aerrnav.planning.keypoints import KeypointGraph
+from aerrnav.planning.value_map import fuse_frame_in_place
+
+STAIR_CUES = ("stairs", "railing")  # detections kept by StairSightings (a railing fences a flight going down)
+
+
+@dataclass
+class Backends:
+    """The perception and reasoning backends (paper: Grounding-DINO/SAM, BLIP-2, RAM, Places365, GPT-4o).
+
+    instance_categories: instance id -> category of the semantic sensor, for the embedded
+    backends and the doorframe split (empty when no semantic sensor exists)."""
+
+    detector: Detector
+    scorer: ImageTextScorer
+    rooms: RoomClassifier
+    tagger: ObjectTagger
+    reasoner: Reasoner
+    instance_categories: dict[int, str]
+
+
+def perceive(ctx: StepContext, config: AerrConfig, backends: Backends, targets: TargetMemory,
+             sightings: StairSightings, keypoints: KeypointGraph, new_doors: list[DoorDetection]) -> None:
+    """Fuse the frame's target score into the value map, file the detections (targets; stairs and
+    railings for the stair search), confirm or refute targets in view, add doorway keypoints."""
+    obs, layers = ctx.observation, ctx.layers
+    if layers is not None:
+        visible, origin = fov_window(layers.obstacle, layers.frame, ctx.xy, ctx.yaw, ctx.hfov, config.information.range_m)
+        score = float(backends.scorer.score(obs, ctx.target))
+        fuse_frame_in_place(layers.value, layers.confidence, layers.frame, ctx.xy, ctx.yaw, ctx.hfov, score, visible,
+                            origin, config.value_map)
+    # One detector call for the target and, for the stair search, stairs and railings.
+    stairs_wanted = (config.use_reminiscing and config.reminisce.stair_sightings and layers is not None
+                     and ctx.floor_id is not None)
+    for detection in backends.detector.detect(obs, [ctx.target, *STAIR_CUES] if stairs_wanted else [ctx.target]):
+        if detection.mask is None:
+            continue
+        if stairs_wanted and detection.category in STAIR_CUES and ctx.target not in STAIR_CUES:
+            add = sightings.add if detection.category == "stairs" else sightings.add_railing
+            add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, ctx.floor_id, layers.z_m)
+            continue
+        targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
+                              detection.score, ctx.step, ctx.floor_id)
+    targets.observe(obs.depth_m, obs.K, obs.T_world_cam, ctx.step)
+    if ctx.floor_id is not None:
+        keypoints.add_floor(ctx.floor_id)
+        for door in new_doors:
+            keypoints.add_entrance(ctx.floor_id, np.array(door.center_xy_m), door.normal_yaw_rad, ctx.step, description="doorway")

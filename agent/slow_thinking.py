@@ -1,0 +1,77 @@
+"""Slow thinking (paper Sec. 3.5): at a doorframe, the reasoner picks the image region to explore.
+
+The view is split at doorframes into regions; each region with a frontier in its bearing is
+described (room type, objects) and the reasoner chooses one. The chosen frontier is then
+kept `hold_steps` steps while it stays a frontier.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from aerrnav.agent.aerr_config import SlowThinkingConfig
+from aerrnav.agent.perceive import Backends
+from aerrnav.agent.perception import RegionDescription, split_by_doorframes
+from aerrnav.agent.step_context import StepContext
+from aerrnav.planning.frontiers import Frontier
+from numpy.typing import NDArray
+
+
+@dataclass
+class SlowThinkingState:
+    hold_left: int = 0  # steps the reasoner's choice is still kept
+    last_call_step: int | None = None
+
+
+class SlowThinking:
+    """The reasoner's choice among the regions a doorframe splits the view into."""
+
+    def __init__(self, config: SlowThinkingConfig, backends: Backends) -> None:
+        self.config, self.backends = config, backends
+        self.state = SlowThinkingState()
+
+    def holding(self) -> bool:
+        """Whether a reasoner's choice is still kept; counts one step of the hold."""
+        if self.state.hold_left <= 0:
+            return False
+        self.state.hold_left -= 1
+        return True
+
+    def due(self, step: int) -> bool:
+        last = self.state.last_call_step
+        return last is None or step - last >= self.config.cooldown_steps
+
+    def choose(self, ctx: StepContext, frontiers: list[Frontier], distance_m: NDArray[np.float64]) -> int | None:
+        """At a doorframe: describe each image region and let the reasoner pick its frontier (an
+        index into `frontiers`); None without a doorframe, or with fewer than two regions to offer.
+
+        A region's frontier is the one nearest its bearing among those within `max_distance_m`
+        (geodesic `distance_m`): a frontier farther off in the same bearing belongs to a room
+        behind the one in view."""
+        obs, b = ctx.observation, self.backends
+        regions = split_by_doorframes(obs, b.instance_categories)
+        if not any(r.kind == "door" for r in regions):
+            return None
+        self.state.last_call_step = ctx.step
+        bearings = np.array([math.atan2(f.xy_m[1] - ctx.xy[1], f.xy_m[0] - ctx.xy[0]) - ctx.yaw for f in frontiers])
+        bearings = (bearings + math.pi) % (2 * math.pi) - math.pi
+        candidates, frontier_of = [], []
+        for region in regions:
+            inside = np.flatnonzero((np.abs(bearings - region.bearing_rad) <= 0.5 * region.span_rad + 0.1)
+                                    & (distance_m <= self.config.max_distance_m))
+            if inside.size == 0:
+                continue
+            mask = region.mask(obs.depth_m.shape)
+            room, _ = b.rooms.classify(obs, mask)
+            objects = b.tagger.tags(obs, mask)
+            k = int(inside[np.argmin(np.abs(bearings[inside] - region.bearing_rad))])
+            candidates.append(RegionDescription(room, tuple(objects), region.kind, frontiers[k].frontier_id))
+            frontier_of.append(k)
+        if len(candidates) < 2:
+            return None
+        index, rationale = b.reasoner.choose_waypoint(ctx.target, candidates)
+        ctx.reasoner = f"choose_waypoint: {index} ({rationale[:80]})"
+        self.state.hold_left = self.config.hold_steps
+        return frontier_of[index] if 0 <= index < len(frontier_of) else None
