@@ -20,16 +20,16 @@ def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, see
     """
     from aerrnav.agent.aerr import AerrAgent
     from aerrnav.agent.aerr_config import PRESETS
-    from aerrnav.agent.parts import build_episode_parts
-    from aerrnav.agent.perceive import Backends
-    from aerrnav.agent.perception import (
-        CommonsenseReasoner,
+    from aerrnav.agent.commonsense_reasoner import CommonsenseReasoner
+    from aerrnav.agent.embedded_perception import (
         DetectorNoise,
         SemanticDetector,
         SemanticRoomClassifier,
         SemanticScorer,
         SemanticTagger,
     )
+    from aerrnav.agent.parts import build_episode_parts
+    from aerrnav.agent.perceive import Backends
 
     if preset not in PRESETS:
         raise ValueError(f"unknown agent preset {preset!r}; known: {', '.join(PRESETS)}")

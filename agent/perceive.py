@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
-from aerrnav.agent.perception import Detector, ImageTextScorer, ObjectTagger, Reasoner, RoomClassifier
+from aerrnav.agent.perception import Detector, ImageTextScorer, ObjectTagger, RoomClassifier
+from aerrnav.agent.reasoner import Reasoner
 from aerrnav.agent.stair_sightings import StairSightings
 from aerrnav.agent.step_context import StepContext
 from aerrnav.agent.targets import TargetMemory

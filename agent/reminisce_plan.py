@@ -12,7 +12,7 @@ import enum
 from dataclasses import dataclass
 
 from aerrnav.agent.aerr_config import AerrConfig
-from aerrnav.agent.perception import Reasoner, keypoint_summaries
+from aerrnav.agent.reasoner import Reasoner, keypoint_summaries
 from aerrnav.agent.stair_search import StairSearch
 from aerrnav.agent.step_context import StepContext, xy_tuple
 from aerrnav.agent.targets import TargetMemory

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from aerrnav.agent.aerr_config import SlowThinkingConfig
+from aerrnav.agent.doorframes import split_by_doorframes
 from aerrnav.agent.perceive import Backends
-from aerrnav.agent.perception import RegionDescription, split_by_doorframes
+from aerrnav.agent.reasoner import RegionDescription
 from aerrnav.agent.step_context import StepContext
 from aerrnav.planning.frontiers import Frontier
 from numpy.typing import NDArray

@@ -1,4 +1,5 @@
-"""Embedded perception and reasoning backends (agent/perception.py, agent/priors.py)."""
+"""Embedded perception and reasoning backends (agent/perception.py, agent/embedded_perception.py,
+agent/doorframes.py, agent/reasoner.py, agent/commonsense_reasoner.py, agent/priors.py)."""
 
 from __future__ import annotations
 
@@ -8,28 +9,28 @@ import math
 
 import numpy as np
 import pytest
-from aerrnav.agent.perception import (
-    CommonsenseReasoner,
-    Detection,
+from aerrnav.agent.commonsense_reasoner import CommonsenseReasoner
+from aerrnav.agent.doorframes import split_by_doorframes
+from aerrnav.agent.embedded_perception import (
     DetectorNoise,
-    GuardedReasoner,
-    KeypointSummary,
-    PerceptionError,
-    Question,
-    ReasonerBackendError,
-    RegionDescription,
     SemanticDetector,
     SemanticRoomClassifier,
     SemanticScorer,
     SemanticTagger,
+)
+from aerrnav.agent.perception import Detection, PerceptionError, ReasonerBackendError
+from aerrnav.agent.priors import DEFAULT_PRIORS, MODEL_OBJECTS, related_objects, text_similarity
+from aerrnav.agent.reasoner import (
+    GuardedReasoner,
+    KeypointSummary,
+    Question,
+    RegionDescription,
     Situation,
     keypoint_summaries,
     parse_actions_answer,
     parse_keypoint_answer,
     parse_waypoint_answer,
-    split_by_doorframes,
 )
-from aerrnav.agent.priors import DEFAULT_PRIORS, MODEL_OBJECTS, related_objects, text_similarity
 from aerrnav.datasets.env import Action, Observation, Pose
 from aerrnav.datasets.furniture import BUILDERS
 from aerrnav.datasets.furniture_placement import ROOM_PRIORS
