@@ -7,11 +7,13 @@ import logging
 import math
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from aerrnav.agent.config import RunConfig, save_config
-from aerrnav.agent.evaluation import Agent, run_episode
+from aerrnav.agent.evaluation import Agent, EpisodeRun, run_episode
 from aerrnav.agent.oracle import OracleAgent
+from aerrnav.agent.records import StepRecord, write_records
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.metrics import EpisodeResult, summarize
 from aerrnav.datasets.simulator import EmbeddedSim, UnreachableStartError
@@ -19,6 +21,14 @@ from aerrnav.datasets.simulator import EmbeddedSim, UnreachableStartError
 log = logging.getLogger(__name__)
 
 RESULTS_FILE = "episodes.jsonl"
+RECORDS_DIR = "records"
+
+
+@runtime_checkable
+class RecordingAgent(Protocol):
+    """An agent that keeps its episode's step records (the AERR agent; the oracle keeps none)."""
+
+    records: list[StepRecord]
 
 
 def resolve_scene_path(scene_id: str, scenes_dir: Path | None) -> Path:
@@ -61,9 +71,22 @@ def _json_line(result: EpisodeResult) -> str:
     return json.dumps(data)
 
 
+def _save_episode(out_dir: Path, run: EpisodeRun, agent: Agent, records: bool) -> None:
+    """An episode's step records (`records/<id>.jsonl`, for agents that keep them) and true trajectory."""
+    episode_id = run.result.episode_id
+    if records and isinstance(agent, RecordingAgent):
+        write_records(agent.records, out_dir / RECORDS_DIR / f"{episode_id}.jsonl")
+    (out_dir / "trajectories").mkdir(exist_ok=True)
+    np.save(out_dir / "trajectories" / f"{episode_id}.npy", run.trajectory_xyz)
+
+
 def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Path, config: RunConfig,
-              limit: int | None = None, show_progress: bool = True) -> dict[str, object]:
-    """Run every episode not yet in `out_dir/episodes.jsonl`; returns the summary of all results."""
+              limit: int | None = None, show_progress: bool = True, records: bool = False) -> dict[str, object]:
+    """Run every episode not yet in `out_dir/episodes.jsonl`; returns the summary of all results.
+
+    records: write each episode's step records to `out_dir/records/<episode_id>.jsonl` as it
+    finishes (agents without records, the oracle, write none).
+    """
     from aerrnav.datasets.mesh_scene import load_scene
     from tqdm import tqdm
 
@@ -85,14 +108,14 @@ def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Pat
                 scene = load_scene(resolve_scene_path(episode.scene_id, scenes_dir))
                 sims[episode.scene_id] = EmbeddedSim(scene, config.sim, seed=config.seed)
             sim = sims[episode.scene_id]
+            agent = make_agent(config, sim)
             try:
-                run = run_episode(sim, make_agent(config, sim), episode, config.success_distance_m)
+                run = run_episode(sim, agent, episode, config.success_distance_m)
             except UnreachableStartError as err:
                 log.error("%s", err)
                 continue
             results.append(run.result)
-            (out_dir / "trajectories").mkdir(exist_ok=True)
-            np.save(out_dir / "trajectories" / f"{episode.episode_id}.npy", run.trajectory_xyz)
+            _save_episode(out_dir, run, agent, records)
             sink.write(_json_line(run.result) + "\n")
             sink.flush()
             summary = summarize(results)

@@ -19,6 +19,7 @@ app.add_typer(episodes_app, name="episodes")
 log = logging.getLogger("aerrnav")
 
 ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="YAML file overriding config defaults.")]  # noqa: UP045
+RecordsOpt = Annotated[bool, typer.Option("--records", help="Write each episode's step records to records/<id>.jsonl.")]
 
 
 @app.callback()
@@ -109,6 +110,7 @@ def run(
     agent: Annotated[str, typer.Option(help="Agent to run.")] = "oracle",
     limit: Annotated[Optional[int], typer.Option(help="Run at most this many episodes.")] = None,  # noqa: UP045
     success_distance: Annotated[Optional[float], typer.Option(help="Success distance (m).")] = None,  # noqa: UP045
+    records: RecordsOpt = False,
     config: ConfigOpt = None,
 ) -> None:
     """Evaluate an agent on episodes; resumable (finished episodes are skipped)."""
@@ -118,8 +120,43 @@ def run(
 
     run_config = load_config(RunConfig, config, agent=agent, success_distance_m=success_distance)
     summary = run_batch(load_episode_set(episodes).episodes, scenes, out, run_config, limit=limit,
-                        show_progress=sys.stderr.isatty())
+                        show_progress=sys.stderr.isatty(), records=records)
     typer.echo(format_summary(summary))
+
+
+@app.command("ablate")
+def ablate(
+    episodes: Annotated[Path, typer.Option(help="Split file of episodes.")],
+    scenes: Annotated[Path, typer.Option(help="Folder the episodes' scene ids are relative to.")],
+    out: Annotated[Path, typer.Option(help="Results folder: one run folder per preset, ablation.md, ablation.json.")],
+    presets: Annotated[str, typer.Option(help="Comma-separated AERR presets (agent/aerr_config.py).")] = "aerr,exp,exp_rec,exp_rem",
+    limit: Annotated[Optional[int], typer.Option(help="Run at most this many episodes per preset.")] = None,  # noqa: UP045
+    success_distance: Annotated[Optional[float], typer.Option(help="Success distance (m).")] = None,  # noqa: UP045
+    noisy_detector: Annotated[bool, typer.Option(help="The embedded detector with its noise model.")] = False,
+    records: RecordsOpt = False,
+    config: ConfigOpt = None,
+) -> None:
+    """Run AERR presets on the same episodes (each resumable) and tabulate them beside the paper's figures."""
+    from aerrnav.agent.ablate import (
+        UnknownPresetError,
+        ablation_rows,
+        parse_presets,
+        run_ablation,
+        write_ablation,
+    )
+    from aerrnav.agent.aerr_config import PRESETS
+    from aerrnav.agent.config import ConfigError, RunConfig, load_config
+    from aerrnav.datasets.habitat_io import EpisodeFileError, load_episode_set
+
+    try:
+        names = parse_presets(presets, PRESETS)
+        base = load_config(RunConfig, config, success_distance_m=success_distance, noisy_detector=noisy_detector or None)
+        split = load_episode_set(episodes)
+    except (UnknownPresetError, ConfigError, EpisodeFileError) as error:
+        _fail(str(error))
+    summaries = run_ablation(split.episodes, scenes, out, names, base, limit=limit, records=records,
+                             show_progress=sys.stderr.isatty())
+    typer.echo(write_ablation(ablation_rows(summaries), base.success_distance_m, out), nl=False)
 
 
 @app.command("render")
