@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
-from aerrnav.agent.modes import SIDE_STEP_MODES, Mode, next_mode
+from aerrnav.agent.modes import SIDE_STEP_MODES, Mode, next_mode, transitions_for
 from aerrnav.agent.parts import EpisodeParts, build_episode_parts
 from aerrnav.agent.perceive import Backends, perceive
 from aerrnav.agent.records import StepRecord
@@ -54,6 +54,7 @@ class AerrAgent:
                  build_parts: PartsBuilder = build_episode_parts) -> None:
         self.config, self.backends, self.body = config, backends, body or AgentBody()
         self._build_parts = build_parts
+        self.transitions = transitions_for(config.use_recovery, config.use_reminiscing, config.inspect.enabled)
         self.parts = build_parts(config, backends, self.body)
         self.target, self.step, self.mode, self.floor_id = "", 0, Mode.SPIN, None
         self.errors = 0
@@ -61,6 +62,7 @@ class AerrAgent:
 
     def reset(self, episode: Episode) -> None:
         self.parts = self._build_parts(self.config, self.backends, self.body)
+        self.transitions = transitions_for(self.config.use_recovery, self.config.use_reminiscing, self.config.inspect.enabled)
         self.target, self.step, self.mode, self.floor_id = episode.object_category, 0, Mode.SPIN, None
         self.errors = 0
         self.records = []
@@ -117,7 +119,7 @@ class AerrAgent:
             answer = self.parts.modes[self.mode].step(ctx)
             if answer.event is None:
                 return answer.action if answer.action is not None else Action.TURN_LEFT
-            following = next_mode(self.mode, answer.event)
+            following = next_mode(self.transitions, self.mode, answer.event)
             ctx.events.append(answer.event.value)
             ctx.transitions.append(f"{self.mode.value} -> {following.value} ({answer.event.value})")
             self.mode = following
@@ -133,4 +135,5 @@ class AerrAgent:
                                            transitions=ctx.transitions if ctx else []))
             return
         self.records.append(StepRecord(self.step, self.mode.value, ctx.events, action.name, ctx.floor_id,
-                                       ctx.frontier_xy, ctx.J_terms, ctx.reasoner, compute_ms, "", ctx.transitions))
+                                       ctx.frontier_xy, ctx.J_terms, ctx.reasoner, compute_ms, "", ctx.transitions,
+                                       (float(ctx.xy[0]), float(ctx.xy[1])), ctx.yaw))

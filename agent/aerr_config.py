@@ -111,6 +111,12 @@ class ExploreConfig(_Section):
                     "to the stairs, the climb and the look around on arrival take 60–100 steps. Addresses leaving a "
                     "floor too late to search the next.",
     )
+    stair_frontiers: bool = Field(
+        default=True,
+        description="With reminiscing off, EXPLORE walks to a stair frontier (F_stair, paper Sec. 3.3) once the "
+                    "floor has no frontier left or its budget is spent, and climbs: the paper's EXP row changes "
+                    "floors this way. With reminiscing on, S_rem's stage 2 goes to the same stairs.",
+    )
     railing_focus: bool = Field(
         default=True,
         description="Beyond the paper. Once the floor budget is spent with no flight or stair sighting known but a "
@@ -163,22 +169,6 @@ class ReminisceConfig(_Section):
                     "looked at (tilted down at a flight's head): addresses flights seen from afar or from above.",
     )
     sighting_look_distance_m: float = Field(default=1.2, gt=0, description="A stair sighting is looked at from this close (m).")
-    stairs_visit_max_steps: int = Field(
-        default=160, ge=1,
-        description="Steps to reach a staircase's entry before trying other stairs: a house's far side is 15 m "
-                    "(60 steps) away, twice that with turns and detours.",
-    )
-    stairs_entry_keep_m: float = Field(
-        default=1.0, gt=0,
-        description="A staircase visit keeps its goal while the mapped entry moves less than this (m): each frame "
-                    "re-estimates the flight, and a few cm can move a goal snapped to the map behind a wall.",
-    )
-    stairs_near_m: float = Field(default=1.0, gt=0, description="Within this of a staircase's entry (m) the agent is near it.")
-    stairs_near_max_steps: int = Field(
-        default=6, ge=1,
-        description="Steps near an entry without reaching it (an entry mapped against a wall) before CLIMB takes "
-                    "over and aligns with the tread line.",
-    )
     reopen_exhausted_floor: bool = Field(
         default=True,
         description="Beyond the paper. A floor with nothing left to visit has its dropped frontiers and failed "
@@ -186,6 +176,27 @@ class ReminisceConfig(_Section):
     )
     reopen_min_steps_left: int = Field(
         default=60, ge=0, description="Reopen only while this many steps remain (60 steps reach 15 m)."
+    )
+
+
+class StairVisitConfig(_Section):
+    """Walking to a staircase's entry (REMINISCE stage 2, or EXPLORE by F_stair) until CLIMB takes over."""
+
+    max_steps: int = Field(
+        default=160, ge=1,
+        description="Steps to reach a staircase's entry before trying other stairs: a house's far side is 15 m "
+                    "(60 steps) away, twice that with turns and detours.",
+    )
+    entry_keep_m: float = Field(
+        default=1.0, gt=0,
+        description="A staircase visit keeps its goal while the mapped entry moves less than this (m): each frame "
+                    "re-estimates the flight, and a few cm can move a goal snapped to the map behind a wall.",
+    )
+    near_m: float = Field(default=1.0, gt=0, description="Within this of a staircase's entry (m) the agent is near it.")
+    near_max_steps: int = Field(
+        default=6, ge=1,
+        description="Steps near an entry without reaching it (an entry mapped against a wall) before CLIMB takes "
+                    "over and aligns with the tread line.",
     )
 
 
@@ -277,6 +288,7 @@ class AerrConfig(BaseModel):
     slow_thinking: SlowThinkingConfig = Field(default_factory=SlowThinkingConfig)
     recover: RecoverConfig = Field(default_factory=RecoverConfig)
     reminisce: ReminisceConfig = Field(default_factory=ReminisceConfig)
+    stair_visit: StairVisitConfig = Field(default_factory=StairVisitConfig)
     climb: ClimbConfig = Field(default_factory=ClimbConfig)
     inspect: InspectConfig = Field(default_factory=InspectConfig)
     navigate: NavigateConfig = Field(default_factory=NavigateConfig)

@@ -2,7 +2,8 @@
 
 Per step: a confirmed target → NAVIGATE; a hole in the floor → INSPECT; stuck → RECOVER;
 the floor budget spent with a way off the floor known → REMINISCE; no frontier left →
-REMINISCE; else one step toward the chosen frontier. The choice is kept `keep_choice_steps`
+REMINISCE; else one step toward the chosen frontier. With reminiscing off, the floor budget
+and an exhausted floor send the agent to a stair frontier (F_stair) instead, and on to CLIMB. The choice is kept `keep_choice_steps`
 steps while it stays a frontier. The baselines' rules (nearest frontier, highest value V)
 are the `selection` setting.
 """
@@ -10,19 +11,20 @@ are the `selection` setting.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
 from aerrnav.agent.floor_ledger import FloorLedger
-from aerrnav.agent.handoff import Handoff
+from aerrnav.agent.handoff import ClimbOrder, Handoff
 from aerrnav.agent.keypoint_views import KeypointViews
 from aerrnav.agent.mode_inspect import HoleFinder
 from aerrnav.agent.modes import Act, Event, act, emit
 from aerrnav.agent.motion import Motion
 from aerrnav.agent.slow_thinking import SlowThinking
+from aerrnav.agent.stair_approach import StairApproach, VisitClock
 from aerrnav.agent.stair_search import StairSearch
-from aerrnav.agent.step_context import StepContext
+from aerrnav.agent.step_context import StepContext, xy_tuple
 from aerrnav.agent.targets import TargetMemory
 from aerrnav.datasets.env import Action
 from aerrnav.planning.frontiers import Frontier, floor_frontiers
@@ -85,6 +87,8 @@ class ExploreState:
     goal_steps: int = 0  # steps toward the current goal
     goal_chosen_step: int | None = None  # when J(f) was last evaluated
     frontiers_seen: int = 0  # N_total of ER(k): the most frontiers seen at once
+    stair_xy: tuple[float, float] | None = None  # the stair frontier walked to (its staircase's centre, m)
+    stair_clock: VisitClock = field(default_factory=VisitClock)
 
 
 @dataclass
@@ -102,10 +106,12 @@ class ExploreMode:
                  handoff: Handoff) -> None:
         self.config, self.targets, self.ledger, self.motion = config, targets, ledger, motion
         self.stairs, self.holes, self.slow, self.views, self.handoff = stairs, holes, slow, views, handoff
+        self.approach = StairApproach(config.stair_visit, motion, stairs)
+        self.by_stairs = not config.use_reminiscing and config.explore.stair_frontiers
         self.state = ExploreState()
 
     def enter(self, ctx: StepContext) -> None:
-        self.state.goal, self.state.goal_steps = None, 0
+        self.state.goal, self.state.goal_steps, self.state.stair_xy = None, 0, None
         self.motion.restart_trail()
 
     def give_up(self, ctx: StepContext) -> None:
@@ -123,13 +129,47 @@ class ExploreMode:
         if c.use_recovery and s.goal is not None and self.motion.stuck(c.recovery.n_rec, c.recovery.d_rec_m):
             self.handoff.frontier_goal = s.goal
             return emit(Event.STUCK)
+        if self.by_stairs and s.stair_xy is not None:
+            return self._walk_to_stairs(ctx)
         if self._floor_budget_spent(ctx):
-            self.handoff.floor_budget_spent = True
-            return emit(Event.FLOOR_BUDGET_SPENT)
+            if c.use_reminiscing:
+                self.handoff.floor_budget_spent = True
+                return emit(Event.FLOOR_BUDGET_SPENT)
+            if self.by_stairs and ctx.floor_id is not None:
+                self.ledger.left_early.add(ctx.floor_id)  # to come back to once a floor is exhausted
+                return self._head_for_stairs(ctx, finish_left_floors=False)
         choice = self._current_choice(ctx)
-        if choice is None:
+        if choice is not None:
+            return act(self._walk(ctx, choice))
+        if c.use_reminiscing:
             return emit(Event.NO_FRONTIERS)
-        return act(self._walk(ctx, choice))
+        if ctx.floor_id is not None:
+            self.ledger.explored.add(ctx.floor_id)
+        return self._head_for_stairs(ctx, finish_left_floors=True) if self.by_stairs else emit(Event.EXHAUSTED)
+
+    def _head_for_stairs(self, ctx: StepContext, finish_left_floors: bool) -> Act:
+        """Walk to the nearest stair frontier to a floor not explored (F_stair); none: EXHAUSTED."""
+        to_try = self.stairs.stairs_to_try(ctx, finish_left_floors)
+        if not to_try:
+            return emit(Event.EXHAUSTED)
+        self.state.goal, self.state.stair_xy = None, xy_tuple(to_try[0].center_xy_m)
+        self.state.stair_clock.reset()
+        return self._walk_to_stairs(ctx)
+
+    def _walk_to_stairs(self, ctx: StepContext) -> Act:
+        s = self.state
+        assert s.stair_xy is not None
+        outcome = self.approach.step(ctx, s.stair_xy, s.stair_clock)
+        if outcome.action is not None:
+            ctx.frontier_xy = s.stair_xy
+            return act(outcome.action)
+        s.stair_xy = None
+        if outcome.reached is not None:
+            self.handoff.climb = ClimbOrder(outcome.reached, ctx.floor_id)
+            return emit(Event.STAIRS_REACHED)
+        if outcome.failed is not None:
+            self.ledger.failed_stairs.append(xy_tuple(outcome.failed.center_xy_m))
+        return act(Action.TURN_LEFT)
 
     def _floor_budget_spent(self, ctx: StepContext) -> bool:
         """Count the step on this floor; whether its budget is spent while a way off it is known and

@@ -59,7 +59,7 @@ class NavigateMode:
         if s.steps > c.max_steps or s.given_up:
             return self._reject(target)
         n_rec = self.config.recovery.n_rec
-        if self.motion.stuck(n_rec, self.config.recovery.d_rec_m) and s.steps > n_rec:
+        if self.config.use_recovery and s.steps > n_rec and self.motion.stuck(n_rec, self.config.recovery.d_rec_m):
             self.motion.restart_trail()
             return act(Action.TURN_LEFT)
         move = self.motion.move_to(ctx, self._goal(ctx, target))

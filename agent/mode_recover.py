@@ -16,7 +16,7 @@ from aerrnav.agent.floor_ledger import FloorLedger
 from aerrnav.agent.handoff import Handoff
 from aerrnav.agent.modes import Act, Event, act, emit
 from aerrnav.agent.motion import Motion
-from aerrnav.agent.perception import Reasoner, Situation
+from aerrnav.agent.reasoner import Reasoner, Situation
 from aerrnav.agent.step_context import StepContext
 from aerrnav.agent.targets import TargetMemory
 from aerrnav.datasets.env import Action, AgentBody
@@ -41,8 +41,8 @@ class RecoverMode:
         self.state = RecoverState()
 
     def enter(self, ctx: StepContext) -> None:
-        # The previous recovery's unfinished plan is kept: a near recovery replaces only the actions.
-        self.state.steps = 0
+        """A new recovery plans afresh (a previous one's unfinished waypoints or actions are stale)."""
+        self.state = RecoverState()
 
     def give_up(self, ctx: StepContext) -> None:
         """Nothing to give up: RECOVER ends on its own step count."""

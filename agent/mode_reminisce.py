@@ -24,39 +24,16 @@ from aerrnav.agent.modes import Act, Event, act, emit
 from aerrnav.agent.motion import Motion
 from aerrnav.agent.perceive import Backends
 from aerrnav.agent.reminisce_plan import LOOK_AFTER, STAIR_SEARCH, Visit, VisitKind, reminisce_plan
-from aerrnav.agent.stair_search import StairSearch, on_stairs
+from aerrnav.agent.stair_approach import StairApproach, VisitClock
+from aerrnav.agent.stair_search import StairSearch
 from aerrnav.agent.step_context import StepContext, xy_tuple
 from aerrnav.agent.targets import TargetMemory
 from aerrnav.datasets.env import Action
-from aerrnav.mapping3d.stairs import StairDetection
 from aerrnav.planning.keypoints import KeypointGraph
 from aerrnav.planning.paths import nearest_reachable, traversable_mask
 from numpy.typing import NDArray
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class VisitClock:
-    """Steps spent on the current visit; a give-up (locomotion's) ends it like a timeout."""
-
-    steps: int = 0
-    given_up: bool = False
-
-    def reset(self) -> None:
-        self.steps, self.given_up = 0, False
-
-    def over(self, max_steps: int) -> bool:
-        return self.given_up or self.steps > max_steps
-
-
-@dataclass
-class KeptEntry:
-    """A staircase visit's goal: the queued stairs, the mapped entry it was chosen for, the goal (m)."""
-
-    queued_xy: tuple[float, float]
-    entry_xy: NDArray[np.float64]
-    goal_xy: NDArray[np.float64]
 
 
 @dataclass
@@ -66,8 +43,6 @@ class ReminisceState:
     clock: VisitClock = field(default_factory=VisitClock)
     look_turns_left: int = 0
     tilted: list[Action] = field(default_factory=list)  # a tilted look at a flight's head, finished first
-    near_steps: int = 0  # steps near a staircase's entry without reaching it
-    entry: KeptEntry | None = None
 
 
 class ReminisceMode:
@@ -75,6 +50,7 @@ class ReminisceMode:
                  motion: Motion, stairs: StairSearch, backends: Backends, handoff: Handoff, turn_deg: float) -> None:
         self.config, self.targets, self.keypoints, self.ledger = config, targets, keypoints, ledger
         self.motion, self.stairs, self.backends, self.handoff, self.turn_deg = motion, stairs, backends, handoff, turn_deg
+        self.approach = StairApproach(config.stair_visit, motion, stairs)
         self.state = ReminisceState()
 
     def enter(self, ctx: StepContext) -> None:
@@ -138,7 +114,7 @@ class ReminisceMode:
         s.clock.steps += 1
         action = self._walk_to_place(ctx, visit)
         c = self.config.reminisce
-        max_steps = c.stairs_visit_max_steps if visit.kind is VisitKind.STAIR_SIGHTING else c.keypoint_visit_max_steps
+        max_steps = self.config.stair_visit.max_steps if visit.kind is VisitKind.STAIR_SIGHTING else c.keypoint_visit_max_steps
         if action is not None and not s.clock.over(max_steps):
             return act(action)
         self._end_place_visit(ctx, visit)
@@ -179,53 +155,19 @@ class ReminisceMode:
             s.look_turns_left = c.look_turns
 
     def _visit_stairs(self, ctx: StepContext, visit: Visit) -> Act | None:
-        """Walk to a staircase's entry; at it, on the flight, or near it and blocked, CLIMB takes over
-        (it aligns with the tread line from there). A staircase without a way there is failed."""
-        s, c = self.state, self.config.reminisce
-        stair = self.stairs.stair_at(ctx.floor_id, visit.xy)
-        if stair is None:
-            s.queue.pop(0)
-            return None
-        entry = self.entry_goal(ctx, visit.xy, stair)
-        near = math.dist(ctx.xy, entry) <= c.stairs_near_m
-        s.near_steps = s.near_steps + 1 if near else 0
-        if (math.dist(ctx.xy, entry) <= 0.4 or (near and on_stairs(ctx)) or s.near_steps > c.stairs_near_max_steps
-                or (near and s.clock.over(c.stairs_visit_max_steps))):
-            return self._stairs_reached(ctx, stair)
-        move = self.motion.move_to(ctx, entry, stairs=True)
-        if move.gave_up:
-            self.give_up(ctx)
-        s.clock.steps += 1
-        if move.action is None and math.dist(ctx.xy, entry) <= 0.8:  # as near as the map allows
-            return self._stairs_reached(ctx, stair)
-        if move.action is None or s.clock.over(c.stairs_visit_max_steps):
-            s.queue.pop(0)
-            s.clock.reset()
-            self.ledger.failed_stairs.append(xy_tuple(stair.center_xy_m))
-            return None
-        return act(move.action)
-
-    def entry_goal(self, ctx: StepContext, queued_xy: tuple[float, float], stair: StairDetection) -> NDArray[np.float64]:
-        """The point a staircase visit walks to: the known-map cell off the flight nearest the mapped
-        entry that the agent can reach (the entry itself when none lies within 1 m), kept while the
-        mapped entry moves less than `stairs_entry_keep_m`."""
-        s, layers = self.state, ctx.layers
-        entry = np.array(stair.entry_from(ctx.floor_id)[:2], float)
-        kept = s.entry
-        if (kept is None or kept.queued_xy != queued_xy
-                or math.dist(kept.entry_xy, entry) > self.config.reminisce.stairs_entry_keep_m):
-            near = None if layers is None else nearest_reachable(
-                traversable_mask(layers, allow_unknown=False, stairs=False), layers.frame, ctx.xy, entry, 1.0)
-            s.entry = kept = KeptEntry(queued_xy, entry, entry if near is None else np.asarray(near, float))
-        return kept.goal_xy.copy()
-
-    def _stairs_reached(self, ctx: StepContext, stair: StairDetection) -> Act:
+        """Walk to a staircase's entry (`StairApproach`); CLIMB takes over there. A staircase without
+        a way there is failed."""
         s = self.state
-        s.near_steps = 0
-        s.clock.reset()
+        outcome = self.approach.step(ctx, visit.xy, s.clock)
+        if outcome.action is not None:
+            return act(outcome.action)
         s.queue.pop(0)
-        self.handoff.climb = ClimbOrder(stair, ctx.floor_id)
-        return emit(Event.STAIRS_REACHED)
+        if outcome.reached is not None:
+            self.handoff.climb = ClimbOrder(outcome.reached, ctx.floor_id)
+            return emit(Event.STAIRS_REACHED)
+        if outcome.failed is not None:
+            self.ledger.failed_stairs.append(xy_tuple(outcome.failed.center_xy_m))
+        return None
 
     def _reachable_near(self, ctx: StepContext, xy: tuple[float, float]) -> NDArray[np.float64]:
         """The reachable cell nearest `xy` within 1.5 m (xy itself when none): stairs are no place to stand."""

@@ -54,6 +54,8 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (Mode.EXPLORE, Event.NO_FRONTIERS): Mode.REMINISCE,
     (Mode.EXPLORE, Event.FLOOR_BUDGET_SPENT): Mode.REMINISCE,
     (Mode.EXPLORE, Event.DROP_SEEN): Mode.INSPECT,
+    (Mode.EXPLORE, Event.STAIRS_REACHED): Mode.CLIMB,  # F_stair, reminiscing off
+    (Mode.EXPLORE, Event.EXHAUSTED): Mode.DONE,  # no frontier and no stairs left, reminiscing off
     (Mode.INSPECT, Event.INSPECTED): Mode.EXPLORE,
     (Mode.INSPECT, Event.TARGET_CONFIRMED): Mode.NAVIGATE,
     (Mode.RECOVER, Event.RECOVERED): Mode.EXPLORE,
@@ -76,10 +78,35 @@ class TransitionError(RuntimeError):
     """A mode answered an event the transition table has no entry for."""
 
 
-def next_mode(mode: Mode, event: Event) -> Mode:
+def transitions_for(use_recovery: bool, use_reminiscing: bool, inspect: bool) -> dict[tuple[Mode, Event], Mode]:
+    """The table of an ablation: without recovery no way into RECOVER; without reminiscing none into
+    REMINISCE (a failed climb goes back to EXPLORE); without inspection none into INSPECT."""
+    table = dict(TRANSITIONS)
+    off = {Mode.RECOVER} if not use_recovery else set()
+    off |= {Mode.REMINISCE} if not use_reminiscing else set()
+    off |= {Mode.INSPECT} if not inspect else set()
+    table = {key: mode for key, mode in table.items() if mode not in off and key[0] not in off}
+    if not use_reminiscing:
+        table[(Mode.CLIMB, Event.CLIMB_FAILED)] = Mode.EXPLORE
+    return table
+
+
+def reachable_modes(table: dict[tuple[Mode, Event], Mode], start: Mode = Mode.SPIN) -> set[Mode]:
+    """The modes a table can lead to from `start` (start included)."""
+    seen, todo = {start}, [start]
+    while todo:
+        mode = todo.pop()
+        for (source, _), target in table.items():
+            if source is mode and target not in seen:
+                seen.add(target)
+                todo.append(target)
+    return seen
+
+
+def next_mode(table: dict[tuple[Mode, Event], Mode], mode: Mode, event: Event) -> Mode:
     """The mode `event` leads to from `mode` (TransitionError when the table has none)."""
     try:
-        return TRANSITIONS[(mode, event)]
+        return table[(mode, event)]
     except KeyError:
         raise TransitionError(f"no transition from {mode.value} on {event.value}") from None
 

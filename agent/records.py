@@ -13,7 +13,8 @@ from typing import IO, Any
 class StepRecord:
     """One step: the mode after it, the events and transitions it went through (each with its
     reason), the action, the floor, the chosen frontier (world xy, m) and its J terms (V, I, α,
-    β, ER, J, U_share = |U(k)|/|E|), the reasoner's note, compute time and an error's traceback."""
+    β, ER, J, U_share = |U(k)|/|E|), the reasoner's note, compute time, an error's traceback, and
+    the pose the step was decided at (world xy m, yaw rad)."""
 
     step: int
     mode: str
@@ -26,6 +27,8 @@ class StepRecord:
     compute_ms: float = 0.0
     error: str = ""
     transitions: list[str] = field(default_factory=list)  # "explore -> recover (stuck)"
+    xy_m: tuple[float, float] | None = None
+    yaw_rad: float | None = None
 
     def to_json_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -50,6 +53,7 @@ def read_records(path: Path) -> list[StepRecord]:
         if line.strip():
             data = json.loads(line)
             data["J_terms"] = {k: (math.nan if v is None else v) for k, v in data["J_terms"].items()}
-            data["frontier_xy_m"] = tuple(data["frontier_xy_m"]) if data["frontier_xy_m"] is not None else None
+            for key in ("frontier_xy_m", "xy_m"):
+                data[key] = tuple(data[key]) if data.get(key) is not None else None
             out.append(StepRecord(**data))
     return out

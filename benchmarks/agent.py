@@ -36,12 +36,15 @@ SPLITS = {  # split -> (first house seed, houses, episodes per house)
     "test": (3000, 15, 8),
 }
 
-RUNS = {  # run name -> (preset, noisy detector)
+RUNS = {  # run name -> (preset, noisy detector); the default runs
     "aerr": ("aerr", False),
     "aerr_noisy": ("aerr", True),
     "nearest_frontier": ("nearest_frontier", False),
     "greedy_value": ("greedy_value", False),
 }
+ABLATIONS = {name: (name, False) for name in ("exp", "exp_rec", "exp_rem", "semantic_only", "uncertainty_only",
+                                               "fixed_no_mllm", "fixed_mllm", "dynamic_no_mllm")}
+ALL_RUNS = RUNS | ABLATIONS  # `--runs aerr,exp,exp_rec,exp_rem` checks the paper's Table 3 ordering
 
 
 def _sim_config(width: int, height: int):
@@ -70,16 +73,18 @@ def make_episodes(seed: int, houses: int, per_house: int, share: float, width: i
     return out
 
 
-def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
-    """Run one preset on one house's episodes; per-episode dicts (also appended to the JSONL file)."""
+def run_house(job: tuple[int, list, str, int, int, str, str | None]) -> list[dict]:
+    """Run one preset on one house's episodes; per-episode dicts (also appended to the JSONL file).
+    With a records folder, each episode's step records go to `<folder>/<run>/<episode id>.jsonl`."""
     from aerrnav.agent.evaluation import run_episode
     from aerrnav.agent.factory import make_aerr_agent
+    from aerrnav.agent.records import write_records
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.simulator import EmbeddedSim
 
-    house_seed, episodes, run_name, width, height, out_file = job
+    house_seed, episodes, run_name, width, height, out_file, records_dir = job
     logging.getLogger("aerrnav").setLevel(logging.ERROR)
-    preset, noisy = RUNS[run_name]
+    preset, noisy = ALL_RUNS[run_name]
     scene = generate_house(house_seed, HouseConfig(n_floors=(2, 3)))
     sim = EmbeddedSim(scene, _sim_config(width, height))
     rows = []
@@ -93,6 +98,8 @@ def run_house(job: tuple[int, list, str, int, int, str]) -> list[dict]:
                                       "floors_reached": sorted({r.floor_id for r in agent.records if r.floor_id is not None}),
                                       "image_px": [width, height]}
         rows.append(row)
+        if records_dir is not None:
+            write_records(agent.records, Path(records_dir) / run_name / f"{episode.episode_id}.jsonl")
         with open(out_file, "a") as f:
             f.write(json.dumps(row) + "\n")
     return rows
@@ -158,17 +165,21 @@ def main() -> None:
     parser.add_argument("--inter-floor-share", type=float, default=0.5, help="Wanted share of inter-floor episodes.")
     parser.add_argument("--width", type=int, default=320, help="Image width (px) of the agent's camera.")
     parser.add_argument("--height", type=int, default=240, help="Image height (px).")
-    parser.add_argument("--runs", default=",".join(RUNS), help="Comma-separated runs: " + ", ".join(RUNS))
+    parser.add_argument("--runs", default=",".join(RUNS), help="Comma-separated runs: " + ", ".join(ALL_RUNS))
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
     parser.add_argument("--timing-episodes", type=int, default=2,
                         help="Episodes of the first house re-run alone after the runs, for agent_step_ms (0: none).")
     parser.add_argument("--out", type=Path, default=Path("out/bench_agent"), help="Folder for the per-episode JSONL.")
+    parser.add_argument("--records", type=Path, default=None,
+                        help="Folder for each episode's per-step records (JSONL; dev split only: the test split is not traced).")
     parser.add_argument("--summarize", type=Path, default=None,
                         help="Only report on an existing per-episode JSONL (a run cut short): the houses every run finished.")
     args = parser.parse_args()
     resolve_split(args)
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     runs = [r for r in args.runs.split(",") if r]
+    if unknown := [r for r in runs if r not in ALL_RUNS]:
+        parser.error(f"unknown runs {unknown}; known: {', '.join(ALL_RUNS)}")
     t0 = time.time()
     if args.summarize is not None:
         report(finished_houses(args.summarize, runs), runs, args, None, None)
@@ -178,7 +189,8 @@ def main() -> None:
     Path(out_file).write_text("")
     houses = make_episodes(args.seed, args.houses, args.episodes, args.inter_floor_share, args.width, args.height)
     # House by house, every run on it: a run cut short still compares the runs on the same episodes.
-    jobs = [(seed, episodes, run, args.width, args.height, out_file) for seed, episodes in houses for run in runs]
+    records = None if args.records is None else str(args.records)
+    jobs = [(seed, episodes, run, args.width, args.height, out_file, records) for seed, episodes in houses for run in runs]
     with ProcessPoolExecutor(args.workers) as pool:
         results = [row for rows in pool.map(run_house, jobs) for row in rows]
     timing = None
@@ -267,6 +279,8 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
         "agent_step_ms_under_load": under_load,
         "agent_errors": sum(r["errors"] for r in results),
         **ratios,
+        "runs": {run: {k: summaries[run][k] for k in ("sr", "spl", "inter_floor_sr", "intra_floor_sr", "episodes")}
+                 for run in summaries},
         "image_px": _image_px(results) or ([args.width, args.height] if t0 is not None else None),
         "wall_s": round(time.time() - t0, 1) if t0 is not None else None,
     }

@@ -294,19 +294,19 @@ def test_a_stair_visit_keeps_its_goal_while_the_mapped_entry_jitters(world) -> N
     stair = stair_at(ctx.xy + np.array([1.0, 0.0]), ctx.floor_id, None)
     x, y, z = stair.bottom_entry_xyz_m  # type: ignore[misc]
     queued = (x + 0.5, y + 0.5)
-    goal = reminisce.entry_goal(ctx, queued, stair)
+    goal = reminisce.approach.entry_goal(ctx, queued, stair)
     i, j, _ = layers.frame.ij_from_xy(goal[None])
     assert traversable_mask(layers, allow_unknown=False, stairs=False)[i[0], j[0]], "a known cell off the flight"
     assert math.dist(goal, (x, y)) <= 1.0 + layers.frame.cell_m
     jittered = dataclasses.replace(stair, bottom_entry_xyz_m=(x, y + 0.3, z))
-    assert np.allclose(reminisce.entry_goal(ctx, queued, jittered), goal)
+    assert np.allclose(reminisce.approach.entry_goal(ctx, queued, jittered), goal)
     moved = dataclasses.replace(stair, bottom_entry_xyz_m=(x - 2.0, y, z))
-    assert not np.allclose(reminisce.entry_goal(ctx, queued, moved), goal)
+    assert not np.allclose(reminisce.approach.entry_goal(ctx, queued, moved), goal)
 
 
 def test_slow_thinking_offers_only_frontiers_near_enough(world, monkeypatch) -> None:
     from aerrnav.agent import slow_thinking
-    from aerrnav.agent.perception import ImageRegion
+    from aerrnav.agent.doorframes import ImageRegion
     from aerrnav.agent.slow_thinking import SlowThinking
 
     agent, obs = warmed_agent(world)
@@ -485,6 +485,52 @@ def test_a_target_is_stopped_at_only_from_the_side_it_was_seen_from(world) -> No
     tv.views = {1, 2, 3}
     tv.seen_from_xy.clear()  # no camera to tell the sides: distance alone
     assert navigate.step(ctx) == emit(Event.REACHED)
+
+
+def test_without_reminiscing_exploration_changes_floors_by_a_stair_frontier(world, monkeypatch) -> None:
+    agent, obs = warmed_agent(world, "exp", steps=14)
+    ctx = context(agent, obs)
+    p = agent.parts
+    explore = p.modes[Mode.EXPLORE]
+    explore.enter(ctx)
+    _no_frontiers(monkeypatch)
+    p.mapper.stairs = [stair_at(ctx.xy, ctx.floor_id, None)]
+    assert explore.step(ctx) == emit(Event.STAIRS_REACHED)
+    assert ctx.floor_id in p.ledger.explored and p.handoff.climb is not None
+    assert TRANSITIONS[(Mode.EXPLORE, Event.STAIRS_REACHED)] is Mode.CLIMB
+    _covers(Mode.EXPLORE, Event.STAIRS_REACHED)
+    p.mapper.stairs = []
+    assert explore.step(ctx) == emit(Event.EXHAUSTED)
+    _covers(Mode.EXPLORE, Event.EXHAUSTED)
+
+
+def test_without_reminiscing_the_floor_budget_heads_for_the_stairs(world) -> None:
+    agent, obs = warmed_agent(world, "exp", steps=14)
+    ctx = context(agent, obs)
+    p = agent.parts
+    explore = p.modes[Mode.EXPLORE]
+    explore.enter(ctx)
+    p.mapper.stairs = [stair_at(ctx.xy + np.array([2.0, 0.0]), ctx.floor_id, None)]
+    p.ledger.explore_steps[ctx.floor_id] = agent.config.explore.floor_budget_steps
+    answer = explore.step(ctx)
+    assert answer.event is None and answer.action is not None and explore.state.stair_xy is not None
+    assert ctx.floor_id in p.ledger.left_early and not p.handoff.floor_budget_spent
+
+
+@pytest.mark.parametrize(("preset", "absent"), [
+    ("aerr", set()), ("exp", {Mode.RECOVER, Mode.REMINISCE}), ("exp_rec", {Mode.REMINISCE}),
+    ("exp_rem", {Mode.RECOVER}), ("fixed_no_mllm", set()), ("nearest_frontier", {Mode.RECOVER, Mode.REMINISCE}),
+    ("greedy_value", {Mode.RECOVER, Mode.REMINISCE}),
+])
+def test_each_preset_can_enter_only_its_modes(world, preset: str, absent: set[Mode]) -> None:
+    from aerrnav.agent.aerr_config import PRESETS
+    from aerrnav.agent.modes import reachable_modes, transitions_for
+
+    c = PRESETS[preset]
+    table = transitions_for(c.use_recovery, c.use_reminiscing, c.inspect.enabled)
+    assert reachable_modes(table) == set(Mode) - absent
+    agent, _obs = warmed_agent(world, preset, steps=60)
+    assert {Mode(r.mode) for r in agent.records} <= set(Mode) - absent
 
 
 def test_every_transition_has_a_test() -> None:
