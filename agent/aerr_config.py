@@ -36,8 +36,9 @@ class _Section(BaseModel):
 
 def _agent_mapper() -> MapperConfig:
     # The agent reads only the floors, stairs, doors and layers: the TSDF is not fused (it
-    # costs ~6 ms a step and nothing downstream reads it). `aerr-nav map` keeps it.
-    return MapperConfig(fuse_tsdf=False)
+    # costs ~6 ms a step and nothing downstream reads it). `aerr-nav map` keeps it. The layers
+    # get a 320-px-wide image's points at any camera width (the protocol's is 640).
+    return MapperConfig(fuse_tsdf=False, stride_reference_width_px=320)
 
 
 class SpinConfig(_Section):

@@ -43,6 +43,11 @@ class StairSightingConfig(BaseModel):
     cell_m: float = Field(default=0.25, gt=0, description="Grid cell the points are kept on (m).")
     max_depth_m: float = Field(default=5.0, gt=0, description="Stair pixels farther than this are ignored (m).")
     stride_px: int = Field(default=2, ge=1, description="Pixel stride of the back-projection.")
+    stride_reference_width_px: int | None = Field(
+        default=320, ge=1,
+        description="The stride grows with the image: stride_px · max(1, round(width / this)), so the point "
+                    "counts a sighting needs mean the same at any camera width (None: stride_px at any width).",
+    )
     min_cell_points: int = Field(default=3, ge=1, description="Points a cell needs to be a sighting.")
     visited_radius_m: float = Field(default=1.5, gt=0, description="Sightings this close to a visited one are done (m).")
     max_visits: int = Field(default=2, ge=0, description="Sightings visited per floor at most (each costs a walk and a look).")
@@ -83,9 +88,16 @@ class StairSightings:
         if (last is not None and last[0] is depth_m and np.array_equal(last[1], K)
                 and np.array_equal(last[2], T_world_cam)):  # a depth buffer refilled in place has a new pose
             return last[3], last[4]
-        points, valid = backproject_depth(depth_m, K, T_world_cam, self.config.stride_px, self.config.max_depth_m)
+        points, valid = backproject_depth(depth_m, K, T_world_cam, self.stride_px(depth_m.shape[1]), self.config.max_depth_m)
         self._last_frame = (depth_m, K.copy(), T_world_cam.copy(), points, valid)
         return points, valid
+
+    def stride_px(self, width_px: int) -> int:
+        """The back-projection stride (px) for images `width_px` wide."""
+        c = self.config
+        if c.stride_reference_width_px is None:
+            return c.stride_px
+        return c.stride_px * max(1, round(width_px / c.stride_reference_width_px))
 
     def add_railing(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
                     T_world_cam: NDArray[np.float64], floor_id: int, floor_z_m: float) -> int:
@@ -93,7 +105,8 @@ class StairSightings:
         `min_rise_m` to `railing_max_height_m`); returns how many counted."""
         c = self.config
         points, valid = self._points(depth_m, K, T_world_cam)
-        pts = points[valid & mask[:: c.stride_px, :: c.stride_px]]
+        stride = self.stride_px(depth_m.shape[1])
+        pts = points[valid & mask[::stride, ::stride]]
         rise = pts[:, 2] - floor_z_m
         pts = pts[(rise >= c.min_rise_m) & (rise <= c.railing_max_height_m)]
         if len(pts) == 0:
@@ -123,7 +136,8 @@ class StairSightings:
         """Keep the stair points of one detection's (H, W) mask; returns how many counted."""
         c = self.config
         points, valid = self._points(depth_m, K, T_world_cam)
-        pts = points[valid & mask[:: c.stride_px, :: c.stride_px]]
+        stride = self.stride_px(depth_m.shape[1])
+        pts = points[valid & mask[::stride, ::stride]]
         rise = pts[:, 2] - floor_z_m
         keep = (np.abs(rise) >= c.min_rise_m) & (np.abs(rise) <= c.max_rise_m)
         pts, rise = pts[keep], rise[keep]

@@ -42,6 +42,11 @@ class MapperConfig(BaseModel):
     layers: LayerConfig = Field(default_factory=LayerConfig)
     fuse_tsdf: bool = Field(default=True, description="Keep the TSDF (off: layers only, for planning-only runs).")
     stride_px: int = Field(default=3, ge=1, description="Pixel stride of the back-projection for surfaces and layers.")
+    stride_reference_width_px: int | None = Field(
+        default=None, ge=1,
+        description="With a width (px), the stride grows with the image: stride_px · max(1, round(width / this)), "
+                    "so a wider camera gives the map as many points, not more (None: stride_px at any width).",
+    )
     min_depth_m: float = Field(default=0.1, ge=0, description="Depth below this is invalid (m).")
     max_depth_m: float = Field(default=5.0, gt=0, description="Depth beyond this is not used (m).")
     min_valid_px: int = Field(default=200, ge=1, description="Valid depth pixels a frame needs; fewer: skipped.")
@@ -108,7 +113,8 @@ class Mapper:
         if self.tsdf is not None:
             self.tsdf.integrate(frame.depth_m, np.asarray(K, float), T, rgb)
         clock.lap("fusion")
-        points, valid = backproject_depth(frame.depth_m, np.asarray(K, float), T, c.stride_px, c.max_depth_m)
+        stride = self.stride_px(frame.depth_m.shape[1])
+        points, valid = backproject_depth(frame.depth_m, np.asarray(K, float), T, stride, c.max_depth_m)
         up = up_facing_mask(points, valid, float(T[2, 3]), c.max_slope_deg)
         touched = self.surfaces.add(points[up])
         new_floors = self._update_floors()
@@ -128,7 +134,7 @@ class Mapper:
             layers = self.map[self.floor_id]
             unknown_depth = frame.depth_m.copy()  # 0 = no return; NaN/inf input stays unknown
             unknown_depth[frame.nonfinite] = np.nan
-            crossings, no_return = floor_crossings_xy(unknown_depth, np.asarray(K, float), T, c.stride_px, layers.z_m,
+            crossings, no_return = floor_crossings_xy(unknown_depth, np.asarray(K, float), T, stride, layers.z_m,
                                                       c.max_depth_m, c.layers.drop_depth_m)
             layers.add_drop_crossings(T[:2, 3], crossings, no_return)
             layers.sweep_view(T[:2, 3], yaw, hfov_rad_from_K(np.asarray(K, float), frame.depth_m.shape[1]))
@@ -145,6 +151,13 @@ class Mapper:
         clock.lap("doors")
         return MapUpdate(index, True, self.floor_id, [f.floor_id for f in new_floors], new_stairs, new_doors,
                          clock.laps)
+
+    def stride_px(self, width_px: int) -> int:
+        """The back-projection stride (px) for images `width_px` wide."""
+        c = self.config
+        if c.stride_reference_width_px is None:
+            return c.stride_px
+        return c.stride_px * max(1, round(width_px / c.stride_reference_width_px))
 
     # -- parts ----------------------------------------------------------------------------
     def _create_grids(self, T_world_cam: NDArray[np.float64]) -> None:

@@ -73,8 +73,7 @@ def traversable_mask(layers: FloorLayers, allow_unknown: bool, margin_m: float =
     stairs=False: a flight is no way through (paths on the floor itself: one along a flight
     climbs it) and counts as an obstacle, inflated like one. From below it is a solid block of
     treads, from above a hole; the simulator, like Habitat's navmesh, keeps the body's radius
-    from its sides (house 200 episode 0: paths hugging the foot of a flight bumped into its
-    first tread for 50 steps, and every frontier beyond was dropped).
+    from its sides (a path hugging the foot of a flight bumps into its first tread).
     """
     avoid_stairs = not stairs and bool(layers.stairs.any())
     if margin_m > 0:

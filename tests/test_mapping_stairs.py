@@ -152,3 +152,11 @@ def test_empty_nan_and_malformed_frames() -> None:
         mapper.step(depth, K, T, rgb=np.zeros((10, 10, 3), np.uint8))
     with pytest.raises(FrameError, match="T_world_cam"):
         mapper.step(depth, K, np.full((4, 4), np.nan))
+
+
+def test_the_back_projection_stride_can_follow_the_image_width() -> None:
+    from aerrnav.mapping3d.mapper import Mapper, MapperConfig
+
+    scaled = Mapper(MapperConfig(fuse_tsdf=False, stride_reference_width_px=320))
+    assert [scaled.stride_px(w) for w in (160, 320, 640, 1280)] == [3, 3, 6, 12]
+    assert Mapper(MapperConfig(fuse_tsdf=False)).stride_px(640) == 3
