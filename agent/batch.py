@@ -48,7 +48,7 @@ def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
         return OracleAgent(sim.navgraph, config.sim.body, config.success_distance_m)
     from aerrnav.agent.factory import make_aerr_agent
 
-    return make_aerr_agent(sim.scene, config.agent, config.noisy_detector, config.seed)
+    return make_aerr_agent(sim.scene, config.agent, config.noisy_detector, config.seed, overrides=config.aerr)
 
 
 def read_results(path: Path) -> list[EpisodeResult]:

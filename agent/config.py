@@ -9,7 +9,7 @@ import yaml
 from aerrnav.datasets.episode_gen import EpisodeGenConfig
 from aerrnav.datasets.houses import HouseConfig
 from aerrnav.datasets.simulator import SimConfig
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 ConfigT = TypeVar("ConfigT", bound=BaseModel)
 
@@ -32,7 +32,23 @@ class RunConfig(BaseModel):
         0.1, gt=0, description="STOP within this geodesic distance of a view point succeeds (m); paper/ASCENT 0.1."
     )
     seed: int = Field(0, description="Seed of the simulator's noise models.")
+    aerr: dict[str, Any] = Field(
+        default_factory=dict,
+        description="AERR presets: a partial AerrConfig laid over the preset (agent/aerr_config.py), e.g. "
+                    "{strict: true} or {explore: {floor_budget_steps: 0}}; validated when the agent is built.",
+    )
     sim: SimConfig = Field(default_factory=SimConfig, description="Simulator settings.")
+
+    @model_validator(mode="after")
+    def _aerr_overrides_validate(self) -> RunConfig:
+        if self.aerr and self.agent != "oracle":
+            from aerrnav.agent.factory import preset_config
+
+            try:
+                preset_config(self.agent, self.aerr)
+            except ConfigError as err:
+                raise ValueError(str(err)) from err
+        return self
 
 
 class WorldConfig(BaseModel):
@@ -45,10 +61,10 @@ class WorldConfig(BaseModel):
     sim: SimConfig = Field(default_factory=SimConfig, description="Simulator (body, navigation graph) settings.")
 
 
-def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+def merge_overrides(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for key, value in override.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        out[key] = merge_overrides(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
     return out
 
 
@@ -64,8 +80,8 @@ def load_config(cls: type[ConfigT], path: str | Path | None = None, **overrides:
             raise ConfigError(f"{path}: not valid YAML: {err}") from err
         if not isinstance(loaded, dict):
             raise ConfigError(f"{path}: top level must be a mapping")
-        data = _merge(data, loaded)
-    data = _merge(data, {k: v for k, v in overrides.items() if v is not None})
+        data = merge_overrides(data, loaded)
+    data = merge_overrides(data, {k: v for k, v in overrides.items() if v is not None})
     try:
         return cls.model_validate(data)
     except ValidationError as err:

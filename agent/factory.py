@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+from aerrnav.agent.aerr_config import AerrConfig
 from aerrnav.agent.evaluation import Agent
 from aerrnav.datasets.scene import Scene
 
@@ -10,13 +13,14 @@ AGENT_NAMES = ("oracle", "aerr", "exp", "exp_rec", "exp_rem", "semantic_only", "
 
 
 def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, seed: int = 0,
-                    strict: bool = False) -> Agent:
+                    strict: bool = False, overrides: dict[str, Any] | None = None) -> Agent:
     """An AERR preset (`aerr_config.PRESETS`) on the embedded backends.
 
     The embedded detector, scorer, room classifier and tagger read the simulator's semantic
     image with the scene's instance → category annotation (the semantic sensor); the
     reasoner answers from co-occurrence priors. The noisy detector uses `DetectorNoise()`.
-    strict: a mode's exception is raised, not counted (`AerrConfig.strict`).
+    strict: a mode's exception is raised, not counted (`AerrConfig.strict`); overrides: a partial
+    AerrConfig laid over the preset (ConfigError naming the field when it does not validate).
     """
     from aerrnav.agent.aerr import AerrAgent
     from aerrnav.agent.aerr_config import PRESETS
@@ -37,5 +41,19 @@ def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, see
     noise = DetectorNoise() if noisy_detector else DetectorNoise.perfect()
     backends = Backends(SemanticDetector(categories, noise, seed), SemanticScorer(categories),
                         SemanticRoomClassifier(categories), SemanticTagger(categories), CommonsenseReasoner(), categories)
-    config = PRESETS[preset] if not strict else PRESETS[preset].model_copy(update={"strict": True})
+    config = preset_config(preset, (overrides or {}) | ({"strict": True} if strict else {}))
     return AerrAgent(config, backends, build_parts=build_episode_parts)
+
+
+def preset_config(preset: str, overrides: dict[str, Any]) -> AerrConfig:
+    """A preset (`aerr_config.PRESETS`) with a partial override laid over it."""
+    from aerrnav.agent.aerr_config import PRESETS
+    from aerrnav.agent.config import ConfigError, merge_overrides
+    from pydantic import ValidationError
+
+    if not overrides:
+        return PRESETS[preset]
+    try:
+        return AerrConfig.model_validate(merge_overrides(PRESETS[preset].model_dump(), overrides))
+    except ValidationError as err:
+        raise ConfigError(f"aerr overrides of preset {preset!r}: {err}") from err

@@ -102,3 +102,16 @@ def test_the_agent_reads_like_the_paper(world) -> None:
 def test_every_preset_runs_strict(world, preset: str) -> None:
     agent, _obs = warmed_agent(world, preset, steps=20)
     assert agent.errors == 0 and len(agent.records) >= 20
+
+
+def test_a_run_config_lays_aerr_overrides_over_the_preset(world) -> None:
+    from aerrnav.agent.config import ConfigError, RunConfig, load_config
+    from aerrnav.agent.factory import preset_config
+
+    run = load_config(RunConfig, None, agent="exp", aerr={"strict": True, "explore": {"floor_budget_steps": 0}})
+    config = preset_config(run.agent, run.aerr)
+    assert config.strict and config.explore.floor_budget_steps == 0 and not config.use_reminiscing
+    agent = make_aerr_agent(world[0], run.agent, overrides=run.aerr)
+    assert agent.config == config
+    with pytest.raises(ConfigError, match="floor_budget_stepz"):
+        load_config(RunConfig, None, agent="aerr", aerr={"explore": {"floor_budget_stepz": 0}})
