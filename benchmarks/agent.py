@@ -25,6 +25,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import multiprocessing
+import os
 import statistics
 import time
 from collections import Counter
@@ -73,6 +75,17 @@ def make_episodes(seed: int, houses: int, per_house: int, share: float, width: i
     return out
 
 
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def single_threaded_worker() -> None:
+    """Workers run their numerical libraries on one thread each, before importing them: with one
+    worker a core, threads of their own only oversubscribe the cores (a 320x240 agent step took
+    70 ms with them and 51 ms without, two workers sharing two cores)."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
+
+
 def run_house(job: tuple[int, list, str, int, int, str, str | None]) -> list[dict]:
     """Run one preset on one house's episodes; per-episode dicts (also appended to the JSONL file).
     With a records folder, each episode's step records go to `<folder>/<run>/<episode id>.jsonl`."""
@@ -84,6 +97,10 @@ def run_house(job: tuple[int, list, str, int, int, str, str | None]) -> list[dic
 
     house_seed, episodes, run_name, width, height, out_file, records_dir = job
     logging.getLogger("aerrnav").setLevel(logging.ERROR)
+    if os.environ.get("OMP_NUM_THREADS") == "1":
+        import cv2
+
+        cv2.setNumThreads(1)
     preset, noisy = ALL_RUNS[run_name]
     scene = generate_house(house_seed, HouseConfig(n_floors=(2, 3)))
     sim = EmbeddedSim(scene, _sim_config(width, height))
@@ -191,7 +208,8 @@ def main() -> None:
     # House by house, every run on it: a run cut short still compares the runs on the same episodes.
     records = None if args.records is None else str(args.records)
     jobs = [(seed, episodes, run, args.width, args.height, out_file, records) for seed, episodes in houses for run in runs]
-    with ProcessPoolExecutor(args.workers) as pool:
+    spawn = multiprocessing.get_context("spawn")  # fresh workers: the thread limits apply before numpy loads
+    with ProcessPoolExecutor(args.workers, mp_context=spawn, initializer=single_threaded_worker) as pool:
         results = [row for rows in pool.map(run_house, jobs) for row in rows]
     timing = None
     if args.timing_episodes > 0 and houses and houses[0][1]:
