@@ -95,15 +95,6 @@ class ExploreConfig(_Section):
     max_steps_per_goal: int = Field(default=80, ge=1, description="Steps toward one frontier before it is dropped.")
     max_frontier_failures: int = Field(default=2, ge=1, description="Recoveries on one frontier before it is dropped.")
     dropped_radius_m: float = Field(default=0.4, gt=0, description="Frontiers this close to a dropped one stay dropped (m).")
-    drop_stalled_frontiers: bool = Field(
-        default=False,
-        description="Beyond the paper (ASCENT's rule; off until the test split says so). Drop a frontier the agent "
-                    "has not come stall_progress_m closer to in stall_window_steps steps: addresses cycles of bumps, "
-                    "side-steps and re-aims near an obstacle the map does not show, which neither the stuck test "
-                    "(mostly turns) nor the turn-in-place test (turns that do not cancel) catches.",
-    )
-    stall_window_steps: int = Field(default=20, ge=1, description="Steps without progress before a frontier is stalled (ASCENT: 20).")
-    stall_progress_m: float = Field(default=0.3, gt=0, description="Progress toward a frontier that counts (m, straight line; ASCENT: 0.3).")
     keep_choice_steps: int = Field(
         default=4, ge=1,
         description="Steps a frontier choice is kept before J(f) is evaluated again, while it is still a frontier.",

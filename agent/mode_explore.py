@@ -87,8 +87,6 @@ class ExploreState:
     goal_steps: int = 0  # steps toward the current goal
     goal_chosen_step: int | None = None  # when J(f) was last evaluated
     frontiers_seen: int = 0  # N_total of ER(k): the most frontiers seen at once
-    closest_m: float = math.inf  # nearest the agent came to the current goal (m)
-    closest_step: int = 0  # the step it last came `stall_progress_m` closer
     stair_xy: tuple[float, float] | None = None  # the stair frontier walked to (its staircase's centre, m)
     stair_clock: VisitClock = field(default_factory=VisitClock)
 
@@ -204,13 +202,13 @@ class ExploreMode:
         or pursued `max_steps_per_goal` steps, is dropped (a drop hides frontiers close to it too)."""
         s, c = self.state, self.config.explore
         if s.goal is None or math.dist(choice.xy_m, s.goal.xy_m) > c.frontier_reached_m:
-            s.goal_steps, s.closest_m, s.closest_step = 0, math.inf, ctx.step
+            s.goal_steps = 0
             self.motion.restart_trail()
         s.goal = choice
         s.goal_steps += 1
         ctx.frontier_xy = choice.xy_m
         floor = ctx.floor_id or 0
-        if s.goal_steps > c.max_steps_per_goal or self._stalled(ctx, choice):
+        if s.goal_steps > c.max_steps_per_goal:
             self.ledger.drop(floor, choice.xy_m)
             s.goal = None
             return Action.TURN_LEFT
@@ -226,17 +224,6 @@ class ExploreMode:
             self.ledger.drop(floor, choice.xy_m)
         s.goal = None
         return Action.TURN_LEFT
-
-    def _stalled(self, ctx: StepContext, choice: FrontierChoice) -> bool:
-        """`drop_stalled_frontiers`: no `stall_progress_m` closer to the goal in `stall_window_steps` steps."""
-        s, c = self.state, self.config.explore
-        if not c.drop_stalled_frontiers:
-            return False
-        distance = math.dist(ctx.xy, choice.xy_m)
-        if distance < s.closest_m - c.stall_progress_m:
-            s.closest_m, s.closest_step = distance, ctx.step
-            return False
-        return ctx.step - s.closest_step >= c.stall_window_steps
 
     def _candidates(self, ctx: StepContext, frontiers: list[Frontier]) -> _Candidates:
         """Frontiers reachable on the known map (all when none is: a gap the agent cannot pass, a window,

@@ -30,10 +30,10 @@ def small_world():
     return scene, sim, episode
 
 
-def warmed_agent(world, preset: str = "aerr", steps: int = 0, overrides: dict | None = None) -> tuple[AerrAgent, Observation]:
+def warmed_agent(world, preset: str = "aerr", steps: int = 0) -> tuple[AerrAgent, Observation]:
     """A strict agent that has looked around until its floor is seen, then acted `steps` more steps."""
     scene, sim, episode = world
-    agent = make_aerr_agent(scene, preset, strict=True, overrides=overrides)
+    agent = make_aerr_agent(scene, preset, strict=True)
     assert isinstance(agent, AerrAgent)
     agent.reset(episode)
     observation = sim.reset(episode)

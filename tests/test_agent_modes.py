@@ -533,24 +533,5 @@ def test_each_preset_can_enter_only_its_modes(world, preset: str, absent: set[Mo
     assert {Mode(r.mode) for r in agent.records} <= set(Mode) - absent
 
 
-def test_a_stalled_frontier_is_dropped_when_asked(world) -> None:
-    overrides = {"explore": {"drop_stalled_frontiers": True, "keep_choice_steps": 100}}
-    agent, obs = warmed_agent(world, steps=14, overrides=overrides)
-    ctx = context(agent, obs)
-    explore, ledger = agent.parts.modes[Mode.EXPLORE], agent.parts.ledger
-    explore.enter(ctx)
-    explore.step(ctx)
-    goal = explore.state.goal
-    assert goal is not None
-    window = agent.config.explore.stall_window_steps
-    for k in range(1, window):  # no closer: the agent stands still
-        ctx.step += 1
-        explore.step(ctx)
-        assert explore.state.goal == goal, k
-    ctx.step += 1
-    explore.step(ctx)
-    assert goal.xy_m in ledger.dropped_xy[ctx.floor_id]
-
-
 def test_every_transition_has_a_test() -> None:
     assert set(TRANSITIONS) == TESTED, set(TRANSITIONS) ^ TESTED
