@@ -115,7 +115,8 @@ class Motion:
             gave_up = self.begin_side_step(ctx)
         if side_steps and not s.side_steps and self.turning_in_place():
             # Turns that cancel out with no step forward: the goal cannot be approached from here.
-            gave_up = self.begin_side_step(ctx) or True
+            self.begin_side_step(ctx)
+            gave_up = True
         return gave_up
 
     def next_side_step(self) -> Action | None:

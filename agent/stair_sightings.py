@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from aerrnav.mapping3d.points import backproject_depth
+from aerrnav.mapping3d.points import backproject_depth, width_scaled_stride
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -94,10 +94,7 @@ class StairSightings:
 
     def stride_px(self, width_px: int) -> int:
         """The back-projection stride (px) for images `width_px` wide."""
-        c = self.config
-        if c.stride_reference_width_px is None:
-            return c.stride_px
-        return c.stride_px * max(1, round(width_px / c.stride_reference_width_px))
+        return width_scaled_stride(self.config.stride_px, self.config.stride_reference_width_px, width_px)
 
     def add_railing(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
                     T_world_cam: NDArray[np.float64], floor_id: int, floor_z_m: float) -> int:

@@ -20,7 +20,12 @@ from aerrnav.mapping3d.floors import FloorConfig, FloorLevel, FloorRegistry, lev
 from aerrnav.mapping3d.frame_check import check_frame
 from aerrnav.mapping3d.grid import GridFrame
 from aerrnav.mapping3d.layers import FloorMap, LayerConfig, hfov_rad_from_K
-from aerrnav.mapping3d.points import backproject_depth, floor_crossings_xy, up_facing_mask
+from aerrnav.mapping3d.points import (
+    backproject_depth,
+    floor_crossings_xy,
+    up_facing_mask,
+    width_scaled_stride,
+)
 from aerrnav.mapping3d.stairs import StairConfig, StairDetection, detect_stairs, stair_mask
 from aerrnav.mapping3d.surfaces import SurfaceGrid
 from aerrnav.mapping3d.tsdf import TsdfConfig, TsdfFusion
@@ -154,10 +159,7 @@ class Mapper:
 
     def stride_px(self, width_px: int) -> int:
         """The back-projection stride (px) for images `width_px` wide."""
-        c = self.config
-        if c.stride_reference_width_px is None:
-            return c.stride_px
-        return c.stride_px * max(1, round(width_px / c.stride_reference_width_px))
+        return width_scaled_stride(self.config.stride_px, self.config.stride_reference_width_px, width_px)
 
     # -- parts ----------------------------------------------------------------------------
     def _create_grids(self, T_world_cam: NDArray[np.float64]) -> None:

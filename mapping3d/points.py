@@ -9,6 +9,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 
+def width_scaled_stride(stride_px: int, reference_width_px: int | None, width_px: int) -> int:
+    """A back-projection stride (px) that grows with the image: `stride_px` at `reference_width_px`
+    and below, a multiple of it for wider images (None: `stride_px` at any width)."""
+    if reference_width_px is None:
+        return stride_px
+    return stride_px * max(1, round(width_px / reference_width_px))
+
+
 def strided_rays_cam(shape_px: tuple[int, ...], K: NDArray[np.float64], stride_px: int) -> NDArray[np.float64]:
     """Camera-frame rays (h, w, 3) of every `stride_px`-th pixel, scaled to z = 1 (point = ray · planar depth)."""
     rows = np.arange(0, shape_px[0], stride_px, dtype=np.float64)
