@@ -170,6 +170,17 @@ class ReminisceConfig(_Section):
                     "looked at (tilted down at a flight's head): addresses flights seen from afar or from above.",
     )
     sighting_look_distance_m: float = Field(default=1.2, gt=0, description="A stair sighting is looked at from this close (m).")
+    sighting_frontiers: bool = Field(
+        default=True,
+        description="Beyond the paper. Stage 2 without a mapped flight walks to the floor frontiers beside the stair "
+                    "sightings, nearest first, and looks around there: addresses flights seen only side-on or from "
+                    "behind (a U staircase's upper flight hides the lower one's treads), whose foot lies at the edge "
+                    "of the unknown stairwell.",
+    )
+    sighting_frontier_radius_m: float = Field(
+        default=1.0, gt=0, description="Unknown cells this close to a stair sighting start its stairwell (m)."
+    )
+    sighting_frontier_visits: int = Field(default=3, ge=0, description="Frontiers beside stair sightings visited per floor.")
     reopen_exhausted_floor: bool = Field(
         default=True,
         description="Beyond the paper. A floor with nothing left to visit has its dropped frontiers and failed "
@@ -204,13 +215,25 @@ class StairVisitConfig(_Section):
 class ClimbConfig(_Section):
     """CLIMB: follow the flight's tread line to the next floor."""
 
-    max_steps: int = Field(default=70, ge=1, description="Steps on a staircase before the climb counts as failed.")
+    max_steps: int = Field(
+        default=70, ge=1,
+        description="Steps on a staircase without reaching a new height before the climb counts as failed.",
+    )
+    max_total_steps: int = Field(default=150, ge=1, description="Steps on a staircase before the climb counts as failed.")
     level_max_steps: int = Field(
         default=6, ge=0,
         description="Steps on the new floor's level spent walking toward the line's end before the climb counts "
                     "as done anyway: an end extrapolated past the last tread seen can lie in a wall.",
     )
     overshoot_m: float = Field(default=1.0, ge=0, description="Walk this far past the last tread onto the new floor (m).")
+    landing_scan: bool = Field(
+        default=True,
+        description="Beyond the paper. Blocked on the flight with no mapped tread beyond the agent's height, it turns "
+                    "in place (once per height) until the map shows one: addresses L and U staircases, whose next "
+                    "flight starts beside or behind the landing and is not in view while the agent faces the first "
+                    "flight's direction.",
+    )
+    landing_scan_turns: int = Field(default=12, ge=1, description="Turns of a landing scan at most (12 × 30°: a full turn).")
 
 
 class InspectConfig(_Section):

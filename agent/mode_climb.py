@@ -8,7 +8,7 @@ camera looks down first. The climb ends on the new floor's level at the line's e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from aerrnav.agent.aerr_config import ClimbConfig
@@ -33,6 +33,10 @@ class ClimbState:
     pitch: int = 0  # camera tilt in LOOK steps (< 0 down)
     bumps: int = 0  # blocked steps on the flight
     level_steps: int = 0  # steps in a row on the new floor's level
+    scan_turns_left: int = 0  # turns left of a landing scan
+    best_z_m: float | None = None  # the foot height furthest along the climb so far (m)
+    progress_step: int = 0  # the climb step it was reached at
+    scanned_z_m: list[float] = field(default_factory=list)  # foot heights (m) a landing scan was made at
 
 
 def climb_line(stair: StairDetection, going_up: bool, overshoot_m: float) -> NDArray[np.float64]:
@@ -73,7 +77,7 @@ def aim_point(line: NDArray[np.float64], xy: NDArray[np.float64], arrived: bool,
 
 
 class ClimbMode:
-    """Climbs `Handoff.climb`; NEW_FLOOR on arrival, CLIMB_FAILED after `max_steps`."""
+    """Climbs `Handoff.climb`; NEW_FLOOR on arrival, CLIMB_FAILED after `max_steps` without progress."""
 
     def __init__(self, config: ClimbConfig, mapper: Mapper, ledger: FloorLedger, motion: Motion, handoff: Handoff,
                  turn_deg: float) -> None:
@@ -93,6 +97,30 @@ class ClimbMode:
         floor = ctx.floor_id
         return (floor is not None and floor != self.state.from_floor
                 and abs(ctx.foot_z_m - self.mapper.floor_registry.get(floor).z_m) < 0.1)
+
+    def _out_of_steps(self, ctx: StepContext, going_up: bool) -> bool:
+        """`max_steps` without a new height reached (by 0.05 m), or `max_total_steps` in all."""
+        s, c = self.state, self.config
+        z = ctx.foot_z_m if going_up else -ctx.foot_z_m
+        if s.best_z_m is None or z > s.best_z_m + 0.05:
+            s.best_z_m, s.progress_step = z, s.steps
+        return s.steps - s.progress_step > c.max_steps or s.steps > c.max_total_steps
+
+    def _tread_beyond(self, ctx: StepContext, going_up: bool) -> bool:
+        """Whether a mapped tread lies over half a rise beyond the agent's feet, in the climb's direction."""
+        stair = self.state.stair
+        assert stair is not None
+        z = stair.treads_xyz_m[:, 2] if stair.treads_xyz_m is not None else np.array(stair.z_range_m)
+        margin = 0.5 * stair.rise_m
+        return bool((z > ctx.foot_z_m + margin).any() if going_up else (z < ctx.foot_z_m - margin).any())
+
+    def _start_landing_scan(self, ctx: StepContext, going_up: bool) -> None:
+        """`ClimbConfig.landing_scan`: blocked with no tread mapped beyond the agent, once per height."""
+        s, c = self.state, self.config
+        if (c.landing_scan and not self._tread_beyond(ctx, going_up)
+                and all(abs(z - ctx.foot_z_m) > 0.05 for z in s.scanned_z_m)):
+            s.scanned_z_m.append(ctx.foot_z_m)
+            s.scan_turns_left = c.landing_scan_turns
 
     def step(self, ctx: StepContext) -> Act:
         s, c = self.state, self.config
@@ -115,7 +143,7 @@ class ClimbMode:
         if not going_up and s.pitch == 0 and s.steps == 1:
             s.pitch = -1
             return act(Action.LOOK_DOWN)
-        if s.steps > c.max_steps:
+        if self._out_of_steps(ctx, going_up):
             if s.pitch < 0:
                 s.pitch += 1
                 return act(Action.LOOK_UP)
@@ -125,6 +153,12 @@ class ClimbMode:
             s.bumps = 0
         elif ctx.observation.collided and self.motion.last_action() == Action.MOVE_FORWARD:
             s.bumps += 1
+            self._start_landing_scan(ctx, going_up)
+        if s.scan_turns_left > 0:
+            if not self._tread_beyond(ctx, going_up):
+                s.scan_turns_left -= 1
+                return act(Action.TURN_LEFT)
+            s.scan_turns_left = 0
         aim = aim_point(line, ctx.xy, arrived, AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)])
         bearing = ctx.bearing_rad(aim)
         if abs(bearing) > 0.5 * math.radians(self.turn_deg):

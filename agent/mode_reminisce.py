@@ -43,6 +43,7 @@ class ReminisceState:
     clock: VisitClock = field(default_factory=VisitClock)
     look_turns_left: int = 0
     tilted: list[Action] = field(default_factory=list)  # a tilted look at a flight's head, finished first
+    sighting_frontiers: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> visited
 
 
 class ReminisceMode:
@@ -74,6 +75,7 @@ class ReminisceMode:
         if not s.started:
             self._start(ctx)
         self._prefer_found_stairs(ctx)
+        self._add_sighting_frontier(ctx)
         while s.queue:
             answer = self._visit(ctx, s.queue[0])
             if answer is not None:
@@ -99,6 +101,22 @@ class ReminisceMode:
             s.queue[:] = [Visit(VisitKind.STAIRS, xy_tuple(found[0].center_xy_m))]
             s.clock.reset()
             s.look_turns_left = 0
+
+    def _add_sighting_frontier(self, ctx: StepContext) -> None:
+        """Stage 2 with no flight to climb: before the stair keypoints (or when nothing is left), the
+        nearest frontier beside a stair sighting (`ReminisceConfig.sighting_frontiers`)."""
+        s, c, floor = self.state, self.config.reminisce, ctx.floor_id
+        head = s.queue[0].kind if s.queue else None
+        if floor is None or head not in (None, VisitKind.STAIR_KEYPOINT) or self.stairs.stairs_to_try(ctx, self._finish_left()):
+            return
+        visited = s.sighting_frontiers.setdefault(floor, [])
+        if len(visited) >= c.sighting_frontier_visits:
+            return
+        frontiers = np.array([f.xy_m for f in open_frontiers(ctx, self.config, self.ledger)], float).reshape(-1, 2)
+        if (xy := self.stairs.sighting_frontier(ctx, frontiers, visited)) is not None:
+            visited.append(xy)
+            s.queue.insert(0, Visit(VisitKind.STAIR_FRONTIER, xy))
+            s.clock.reset()
 
     def _visit(self, ctx: StepContext, visit: Visit) -> Act | None:
         """One step of the queue's first visit; None when it ended (popped) and the next is due."""
@@ -128,6 +146,10 @@ class ReminisceMode:
             if math.dist(ctx.xy, visit.xy) <= self.config.reminisce.sighting_look_distance_m:
                 return None
             goal = self._reachable_near(ctx, visit.xy)
+        elif visit.kind is VisitKind.STAIR_FRONTIER:
+            if math.dist(ctx.xy, visit.xy) <= self.config.explore.frontier_reached_m:
+                return None
+            goal = np.array(visit.xy)
         elif visit.kind is VisitKind.SIGHTING:  # its centre lies inside the object: unseen pockets there
             goal = self._reachable_near(ctx, visit.xy)
         else:

@@ -25,11 +25,12 @@ class VisitKind(enum.Enum):
     STAIRS = "stairs"  # stage 2: a mapped staircase to climb
     STAIR_SIGHTING = "stair_sighting"  # stage 2: stairs detected but not mapped yet
     STAIR_KEYPOINT = "stair_keypoint"  # stage 2: a keypoint the reasoner ranks for stairs
+    STAIR_FRONTIER = "stair_frontier"  # stage 2: a frontier beside a stair sighting
     LOOK = "look"  # a look around where a visit ended
 
 
-STAIR_SEARCH = frozenset({VisitKind.STAIR_SIGHTING, VisitKind.STAIR_KEYPOINT})  # visited, then looked around
-LOOK_AFTER = frozenset({VisitKind.KEYPOINT, VisitKind.STAIR_SIGHTING, VisitKind.STAIR_KEYPOINT})
+STAIR_SEARCH = frozenset({VisitKind.STAIR_SIGHTING, VisitKind.STAIR_KEYPOINT, VisitKind.STAIR_FRONTIER})
+LOOK_AFTER = frozenset({VisitKind.KEYPOINT, *STAIR_SEARCH})  # visited, then looked around
 
 
 @dataclass

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
 from aerrnav.agent.floor_ledger import FloorLedger
 from aerrnav.agent.stair_sightings import Sighting, StairSightings
 from aerrnav.agent.step_context import StepContext
+from aerrnav.mapping3d.layers import FloorLayers
 from aerrnav.mapping3d.mapper import Mapper
 from aerrnav.mapping3d.stairs import StairDetection
 from numpy.typing import NDArray
@@ -68,6 +70,29 @@ class StairSearch:
             return None
         return self.sightings.goal(floor_id, self.known_flight_xy(floor_id))
 
+    def sighting_frontier(self, ctx: StepContext, frontiers_xy: NDArray[np.float64],
+                          visited_xy: list[tuple[float, float]]) -> tuple[float, float] | None:
+        """The frontier (of (N, 2) `frontiers_xy`) nearest the agent on the edge of a stairwell: unknown
+        cells joined to a stair sighting of this floor within `sighting_frontier_radius_m` of it; not within
+        1 m of a visited one. None if none (`ReminisceConfig.sighting_frontiers`)."""
+        c, layers = self.config.reminisce, ctx.layers
+        if (not (self.sightings_on() and c.sighting_frontiers) or ctx.floor_id is None or layers is None
+                or not len(frontiers_xy)):
+            return None
+        cells = self.sightings.cells_xy(ctx.floor_id)
+        if not len(cells):
+            return None
+        well = stairwell_mask(layers, cells, c.sighting_frontier_radius_m)
+        xy = np.asarray(frontiers_xy, float).reshape(-1, 2)
+        i, j, inside = layers.frame.ij_from_xy(xy)
+        shape = layers.frame.shape
+        ok = inside & well[np.clip(i, 0, shape[0] - 1), np.clip(j, 0, shape[1] - 1)]
+        ok &= np.array([all(math.dist(p, v) > 1.0 for v in visited_xy) for p in xy.tolist()], bool)
+        if not ok.any():
+            return None
+        k = int(np.flatnonzero(ok)[np.argmin(np.hypot(*(xy[ok] - ctx.xy).T))])
+        return float(xy[k, 0]), float(xy[k, 1])
+
     def railing_cells(self, ctx: StepContext) -> NDArray[np.float64] | None:
         """Railing cells (N, 2) to explore beside (`ExploreConfig.railing_focus`): the floor budget is
         spent, no flight to another floor or stair sighting is known here, and a railing not of a
@@ -97,6 +122,32 @@ class StairSearch:
             return True
         return any(st.direction_from(floor_id) == "down" and math.dist(st.center_xy_m, xy) <= radius_m
                    for st in self.mapper.stairs_from(floor_id))
+
+
+def stairwell_mask(layers: FloorLayers, sighting_xy_m: NDArray[np.float64], radius_m: float,
+                   reach_m: float = 3.0, edge_m: float = 0.3) -> NDArray[np.bool_]:
+    """Cells (the layers' grid) on or within `edge_m` of a stairwell: the unknown cells (not explored, no
+    obstacle) within `reach_m` of the (N, 2) stair sightings, 8-connected to one within `radius_m` of
+    them. A flight seen side-on leaves its stairwell unknown; its foot is on that region's edge."""
+    frame, shape = layers.frame, layers.frame.shape
+    i, j, inside = frame.ij_from_xy(sighting_xy_m)
+    mask = np.zeros(shape, bool)
+    if not inside.any():
+        return mask
+    reach = round(reach_m / frame.cell_m)
+    i0, i1 = max(0, int(i[inside].min()) - reach), min(shape[0], int(i[inside].max()) + reach + 1)
+    j0, j1 = max(0, int(j[inside].min()) - reach), min(shape[1], int(j[inside].max()) + reach + 1)
+    seeds = np.full((i1 - i0, j1 - j0), 255, np.uint8)
+    seeds[i[inside] - i0, j[inside] - j0] = 0
+    dist_m = cv2.distanceTransform(seeds, cv2.DIST_L2, 5) * frame.cell_m
+    window = (slice(i0, i1), slice(j0, j1))
+    unknown = ~layers.explored[window] & (layers.obstacle_counts[window] < layers.config.min_obstacle_points)
+    _, labels = cv2.connectedComponents((unknown & (dist_m <= reach_m)).astype(np.uint8), connectivity=8)
+    touching = np.unique(labels[unknown & (dist_m <= radius_m)])
+    well = np.isin(labels, touching[touching > 0])
+    k = 2 * round(edge_m / frame.cell_m) + 1
+    mask[window] = cv2.dilate(well.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    return mask
 
 
 def on_stairs(ctx: StepContext) -> bool:

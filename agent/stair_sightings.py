@@ -158,6 +158,13 @@ class StairSightings:
             cell[1] = max(cell[1], z)
         return int(rise.size)
 
+    def cells_xy(self, floor_id: int) -> NDArray[np.float64]:
+        """(N, 2) centres (world xy, m) of a floor's sighting cells with `min_cell_points`, visited or not."""
+        c = self.config
+        grid = self.cells.get(floor_id, {})
+        ij = np.array([k[:2] for k, (n, _) in grid.items() if n >= c.min_cell_points], float).reshape(-1, 2)
+        return (ij + 0.5) * c.cell_m
+
     def mark_visited(self, floor_id: int, xy_m: tuple[float, float]) -> None:
         self.visited.setdefault(floor_id, []).append((float(xy_m[0]), float(xy_m[1])))
 

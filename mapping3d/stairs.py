@@ -117,12 +117,55 @@ def detect_stairs(surfaces: SurfaceGrid, floors: list[FloorLevel], config: Stair
         z_hi = upper.z_m if upper else lower.z_m + config.max_storey_m  # type: ignore[union-attr]
         height_m, valid = _dominant_heights(surfaces, (i0, i1, j0, j1), z_lo + config.floor_margin_m,
                                             z_hi - config.floor_margin_m, config)
-        for cells in _regions(height_m, valid, config.rise_range_m[1] + 0.02):
-            detection = _test_region(surfaces, cells + np.array([i0, j0]), height_m[cells[:, 0], cells[:, 1]],
-                                     lower, upper, config)
-            if detection is not None:
-                found.append(detection)
+        regions = _regions(height_m, valid, config.rise_range_m[1] + 0.02)
+        for group in _flight_chains(regions, height_m, surfaces.frame.cell_m, config):
+            for cells in _tested_first_whole(group, regions):
+                detection = _test_region(surfaces, cells + np.array([i0, j0]), height_m[cells[:, 0], cells[:, 1]],
+                                         lower, upper, config)
+                if detection is not None:
+                    found.append(detection)
+                    break
     return found
+
+
+def _tested_first_whole(group: list[int], regions: list[NDArray[np.int64]]) -> list[NDArray[np.int64]]:
+    """A chain's cells joined (tested first), then, for a chain of several, each region alone."""
+    whole = [np.concatenate([regions[k] for k in group])]
+    return whole + [regions[k] for k in group] if len(group) > 1 else whole
+
+
+def _flight_chains(regions: list[NDArray[np.int64]], height_m: NDArray[np.float64], cell_m: float,
+                   config: StairConfig) -> list[list[int]]:
+    """Regions (indices) chained into flights: a region whose lowest surface lies one riser above another's
+    highest, within `max_landing_move_m` of it, continues it (a flight's parts split by cells not seen:
+    the landing of an L or U staircase under the camera, the treads hidden behind a newel)."""
+    if len(regions) < 2:
+        return [[k] for k in range(len(regions))]
+    ends = []
+    for cells in regions:
+        z = height_m[cells[:, 0], cells[:, 1]]
+        bottom, top = z <= z.min() + config.tread_gap_m, z >= z.max() - config.tread_gap_m
+        ends.append((float(z.min()), float(z.max()), cells[bottom] * cell_m, cells[top] * cell_m))
+    parent = list(range(len(regions)))
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    r_lo, r_hi = config.rise_range_m
+    for a, b in itertools.permutations(range(len(regions)), 2):
+        rise = ends[b][0] - ends[a][1]
+        if r_lo - 0.02 <= rise <= r_hi + 0.02 and len(regions[a]) >= config.min_cells_per_tread \
+                and len(regions[b]) >= config.min_cells_per_tread:
+            gap = np.hypot(*(ends[a][3][:, None, :] - ends[b][2][None, :, :]).transpose(2, 0, 1)).min()
+            if gap <= config.max_landing_move_m:
+                parent[root(a)] = root(b)
+    groups: dict[int, list[int]] = {}
+    for k in range(len(regions)):
+        groups.setdefault(root(k), []).append(k)
+    return list(groups.values())
 
 
 def _dominant_heights(surfaces: SurfaceGrid, window: tuple[int, int, int, int], z_from: float, z_to: float,

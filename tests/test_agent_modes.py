@@ -331,6 +331,8 @@ def _climb_from(agent, ctx, stair: StairDetection, from_floor: int | None, steps
     climb = agent.parts.modes[Mode.CLIMB]
     climb.enter(ctx)
     climb.state.steps = steps
+    if steps:  # that many steps without progress
+        climb.state.best_z_m = math.inf
     return climb
 
 
@@ -535,3 +537,29 @@ def test_each_preset_can_enter_only_its_modes(world, preset: str, absent: set[Mo
 
 def test_every_transition_has_a_test() -> None:
     assert set(TRANSITIONS) == TESTED, set(TRANSITIONS) ^ TESTED
+
+
+def test_a_climb_blocked_with_no_tread_mapped_beyond_it_scans_once(world) -> None:
+    """Blocked on a landing whose next flight is not mapped: a turn in place (one per height) until the map
+    shows a tread beyond the agent's height, then the climb goes on."""
+    agent, obs = warmed_agent(world)
+    ctx = context(agent, obs)
+    x0, y0, z0 = float(ctx.xy[0]), float(ctx.xy[1]), ctx.foot_z_m
+    box = stair_at(ctx.xy, ctx.floor_id, None)
+    below = np.array([[x0 - 0.6, y0, z0 - 0.34], [x0 - 0.3, y0, z0 - 0.17]])
+    stair = StairDetection(ctx.floor_id, None, box.footprint_xy_m, box.cells_ij, (x0 - 1.0, y0, 0.0), None,
+                           0.0, 0.0, 0.17, 0.3, 2, (z0 - 0.34, z0 - 0.17), 0.9, below)
+    agent.parts.mapper.stairs = [stair]
+    climb = _climb_from(agent, ctx, stair, ctx.floor_id, steps=5)
+    blocked = dataclasses.replace(ctx, observation=dataclasses.replace(obs, collided=True))
+    agent.parts.motion.note_action(Action.MOVE_FORWARD)
+    turns = agent.config.climb.landing_scan_turns
+    assert climb.step(blocked) == act(Action.TURN_LEFT) and climb.state.scan_turns_left == turns - 1
+    climb.state.scan_turns_left = 0
+    climb.step(blocked)
+    assert climb.state.scan_turns_left == 0  # scanned at this height already
+    ahead = np.vstack([below, [[x0 + 0.3, y0, z0 + 0.17]]])
+    agent.parts.mapper.stairs = [dataclasses.replace(stair, treads_xyz_m=ahead, z_range_m=(z0 - 0.34, z0 + 0.17))]
+    climb.state.scanned_z_m, climb.state.scan_turns_left = [], 5
+    climb.step(ctx)
+    assert climb.state.scan_turns_left == 0  # the next flight is mapped: no more turning in place

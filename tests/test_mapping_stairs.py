@@ -160,3 +160,25 @@ def test_the_back_projection_stride_can_follow_the_image_width() -> None:
     scaled = Mapper(MapperConfig(fuse_tsdf=False, stride_reference_width_px=320))
     assert [scaled.stride_px(w) for w in (160, 320, 640, 1280)] == [3, 3, 6, 12]
     assert Mapper(MapperConfig(fuse_tsdf=False)).stride_px(640) == 3
+
+
+@pytest.mark.parametrize("kind", ["L", "U"])
+def test_a_flight_split_at_its_landing_is_one_staircase(kind: str) -> None:
+    """The landing's cells next to the upper flight unseen (under the camera on the landing): the two
+    parts chain into one staircase with both entries."""
+    scene = staircase_scene(kind, riser_m=0.18, tread_m=0.28)
+    truth = scene.stairs[0]
+    points = visible_up_facing_points(scene)
+    above = points[(points[:, 2] > 0.05) & (points[:, 2] < STOREY_M - 0.05)]
+    levels, counts = np.unique(np.round(above[:, 2] / truth.riser_m).astype(int), return_counts=True)
+    landing = int(levels[np.argmax(counts)])  # the level with the largest area
+    level = np.round(points[:, 2] / truth.riser_m).astype(int)
+    next_tread = points[level == landing + 1][:, :2]
+    near_next = np.hypot(*(points[:, None, :2] - next_tread[None, ::20]).transpose(2, 0, 1)).min(axis=1) < 0.4
+    surfaces, registry = _map_points(points[~((level == landing) & near_next)])
+    found = detect_stairs(surfaces, registry.floors, StairConfig())
+    assert len(found) == 1, [(s.lower_floor_id, s.upper_floor_id, s.n_treads) for s in found]
+    stair = found[0]
+    assert stair.bottom_entry_xyz_m is not None and stair.top_entry_xyz_m is not None
+    assert np.linalg.norm(np.subtract(stair.bottom_entry_xyz_m, truth.bottom_entry_xyz)) < 0.3
+    assert np.linalg.norm(np.subtract(stair.top_entry_xyz_m, truth.top_entry_xyz)) < 0.3

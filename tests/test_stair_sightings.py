@@ -112,3 +112,21 @@ def test_one_frame_is_back_projected_once_for_stairs_and_railings(monkeypatch) -
     moved[0, 3] = 1.0
     sightings.add_railing(mask, depth, K, moved, 0, 0.0)  # the same buffer, another pose: a new frame
     assert len(calls) == 2 and np.all(np.abs(sightings.railing_xy(0)[:, 0] - 2.5) <= 0.75)
+
+
+def test_the_stairwell_of_a_sighting_is_the_unknown_joined_to_it() -> None:
+    """A 2 m x 3 m block left unknown inside a seen room, stair pixels on its side: the frontier at its far
+    end is on the stairwell's edge; one at a separate unknown pocket 3 m off is not."""
+    from aerrnav.agent.stair_search import stairwell_mask
+
+    from tests.agent_support import empty_layers
+
+    layers = empty_layers((200, 200))
+    layers.explored[:, :] = True
+    layers.explored[60:100, 60:120] = False  # the stairwell: x 3-5 m, y 3-6 m
+    layers.explored[60:70, 160:170] = False  # another pocket: x 3-3.5 m, y 8-8.5 m
+    side = np.array([[2.9, 4.0], [2.9, 5.0]])  # stair pixels on the block's side face
+    well = stairwell_mask(layers, side, radius_m=1.0)
+    ij = lambda x, y: tuple(int(v[0]) for v in layers.frame.ij_from_xy(np.array([[x, y]]))[:2])  # noqa: E731
+    assert well[ij(4.0, 6.1)] and well[ij(5.1, 4.0)]  # the far end and the other side: on its edge
+    assert not well[ij(3.2, 8.2)] and not well[ij(1.0, 1.0)]
