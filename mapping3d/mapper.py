@@ -251,19 +251,26 @@ class Mapper:
 
 def _merge_stairs(existing: list[StairDetection], found: list[StairDetection],
                   window: tuple[int, int, int, int]) -> tuple[list[StairDetection], list[StairDetection]]:
-    """The registry after a windowed search: found ones replace those they overlap; old ones
-    lying wholly inside the window and not found again are dropped. Returns (all, new)."""
+    """The registry after a windowed search: found ones replace those they overlap, unless one reaching
+    out of the window has more treads (the window cut the flight); old ones lying wholly inside the
+    window and not found again are dropped. Returns (all, new)."""
     i0, i1, j0, j1 = window
     keys_found = [_cell_keys(s) for s in found]
     kept: list[StairDetection] = []
+    superseded: set[int] = set()
     for old in existing:
         keys = _cell_keys(old)
         overlapping = [k for k, f in enumerate(keys_found) if np.intersect1d(keys, f, assume_unique=True).size]
         inside = ((old.cells_ij[:, 0] >= i0) & (old.cells_ij[:, 0] < i1)
                   & (old.cells_ij[:, 1] >= j0) & (old.cells_ij[:, 1] < j1)).all()
+        if overlapping and not inside and all(old.n_treads > found[k].n_treads for k in overlapping):
+            kept.append(old)
+            superseded.update(overlapping)
+            continue
         if overlapping or inside:
             continue
         kept.append(old)
+    found = [f for k, f in enumerate(found) if k not in superseded]
     new = [f for f in found if not any(
         np.intersect1d(_cell_keys(f), _cell_keys(o), assume_unique=True).size for o in existing)]
     return kept + found, new

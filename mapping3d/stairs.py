@@ -119,7 +119,7 @@ def detect_stairs(surfaces: SurfaceGrid, floors: list[FloorLevel], config: Stair
                                             z_hi - config.floor_margin_m, config)
         regions = _regions(height_m, valid, config.rise_range_m[1] + 0.02)
         for group in _flight_chains(regions, height_m, surfaces.frame.cell_m, config):
-            for cells in _tested_first_whole(group, regions):
+            for cells in _candidate_regions(group, regions, height_m, upper is None, config):
                 detection = _test_region(surfaces, cells + np.array([i0, j0]), height_m[cells[:, 0], cells[:, 1]],
                                          lower, upper, config)
                 if detection is not None:
@@ -128,10 +128,19 @@ def detect_stairs(surfaces: SurfaceGrid, floors: list[FloorLevel], config: Stair
     return found
 
 
-def _tested_first_whole(group: list[int], regions: list[NDArray[np.int64]]) -> list[NDArray[np.int64]]:
-    """A chain's cells joined (tested first), then, for a chain of several, each region alone."""
-    whole = [np.concatenate([regions[k] for k in group])]
-    return whole + [regions[k] for k in group] if len(group) > 1 else whole
+def _candidate_regions(group: list[int], regions: list[NDArray[np.int64]], height_m: NDArray[np.float64],
+                       no_upper_floor: bool, config: StairConfig) -> list[NDArray[np.int64]]:
+    """The cells to test for a chain of regions, in order: all of them; with no floor known above, all but
+    a top level over 3 times the median level's area (the next floor's edge, seen before it is a floor);
+    for a chain of several, each region alone."""
+    whole = np.concatenate([regions[k] for k in group])
+    out = [whole]
+    if no_upper_floor:
+        z = height_m[whole[:, 0], whole[:, 1]]
+        levels = _tread_levels(z, config.tread_gap_m, config.min_cells_per_tread)
+        if len(levels) > config.min_treads and levels[-1].size > 3 * np.median([t.size for t in levels]):
+            out.append(np.delete(whole, levels[-1], axis=0))
+    return out + [regions[k] for k in group] if len(group) > 1 else out
 
 
 def _flight_chains(regions: list[NDArray[np.int64]], height_m: NDArray[np.float64], cell_m: float,
