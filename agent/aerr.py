@@ -136,4 +136,4 @@ class AerrAgent:
             return
         self.records.append(StepRecord(self.step, self.mode.value, ctx.events, action.name, ctx.floor_id,
                                        ctx.frontier_xy, ctx.J_terms, ctx.reasoner, compute_ms, "", ctx.transitions,
-                                       (float(ctx.xy[0]), float(ctx.xy[1])), ctx.yaw))
+                                       (float(ctx.xy[0]), float(ctx.xy[1])), ctx.yaw, ctx.visit))

@@ -77,9 +77,11 @@ class ReminisceMode:
         self._prefer_found_stairs(ctx)
         self._add_sighting_frontier(ctx)
         while s.queue:
+            ctx.visit, ctx.frontier_xy = s.queue[0].kind.value, s.queue[0].xy
             answer = self._visit(ctx, s.queue[0])
             if answer is not None:
                 return answer
+        ctx.visit, ctx.frontier_xy = "", None
         return self._nothing_left(ctx)
 
     def _start(self, ctx: StepContext) -> None:

@@ -14,7 +14,7 @@ class StepRecord:
     """One step: the mode after it, the events and transitions it went through (each with its
     reason), the action, the floor, the chosen frontier (world xy, m) and its J terms (V, I, α,
     β, ER, J, U_share = |U(k)|/|E|), the reasoner's note, compute time, an error's traceback, and
-    the pose the step was decided at (world xy m, yaw rad)."""
+    the pose the step was decided at (world xy m, yaw rad), and REMINISCE's visit."""
 
     step: int
     mode: str
@@ -29,6 +29,7 @@ class StepRecord:
     transitions: list[str] = field(default_factory=list)  # "explore -> recover (stuck)"
     xy_m: tuple[float, float] | None = None
     yaw_rad: float | None = None
+    visit: str = ""  # REMINISCE's visit kind ("stair_frontier"); its place is frontier_xy_m
 
     def to_json_dict(self) -> dict[str, Any]:
         data = asdict(self)

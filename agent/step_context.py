@@ -33,6 +33,7 @@ class StepContext:
     frontier_xy: tuple[float, float] | None = None
     J_terms: dict[str, float] = field(default_factory=dict)
     reasoner: str = ""
+    visit: str = ""  # REMINISCE: the kind of place walked to (its position is `frontier_xy`)
 
     @property
     def foot_z_m(self) -> float:

@@ -140,6 +140,7 @@ def test_stairs_seen_but_not_mapped_are_looked_for_then_climbed(world) -> None:
     reminisce.step(ctx)
     assert reminisce.state.queue[0].kind is VisitKind.STAIR_SIGHTING
     assert math.dist(reminisce.state.queue[0].xy, seen) < cell
+    assert ctx.visit == VisitKind.STAIR_SIGHTING.value and ctx.frontier_xy == reminisce.state.queue[0].xy  # recorded
     p.mapper.stairs = [stair_at(ctx.xy + np.array([2.0, 0.0]), ctx.floor_id, None)]  # mapped on the way
     answer = reminisce.step(ctx)
     assert answer.event is None and answer.action is not None
@@ -563,3 +564,25 @@ def test_a_climb_blocked_with_no_tread_mapped_beyond_it_scans_once(world) -> Non
     climb.state.scanned_z_m, climb.state.scan_turns_left = [], 5
     climb.step(ctx)
     assert climb.state.scan_turns_left == 0  # the next flight is mapped: no more turning in place
+
+
+def test_a_stair_sighting_seen_side_on_sends_the_agent_to_its_stairwell_edge(world) -> None:
+    """The sighting visited and no flight mapped: stage 2 walks to the frontier on the edge of the unknown
+    block the stair pixels lie beside, before anything farther."""
+    agent, obs = warmed_agent(world)
+    p = agent.parts
+    layers = empty_layers((200, 200))
+    layers.explored[:, :] = True
+    layers.explored[60:100, 60:120] = False  # the stairwell: x 3-5 m, y 3-6 m
+    ctx = synthetic_context(obs, layers, (1.0, 1.0))
+    p.mapper.stairs = []
+    put_sighting(agent, 0, (2.9, 4.5), 1, 2.5)
+    p.sightings.mark_visited(0, (2.9, 4.5))
+    p.handoff.floor_budget_spent = True
+    reminisce = p.modes[Mode.REMINISCE]
+    reminisce.enter(ctx)
+    reminisce.step(ctx)
+    head = reminisce.state.queue[0]
+    assert head.kind is VisitKind.STAIR_FRONTIER
+    assert 2.6 <= head.xy[0] <= 5.4 and 2.6 <= head.xy[1] <= 6.4  # on the block's edge
+    assert reminisce.state.sighting_frontiers[0] == [head.xy]
