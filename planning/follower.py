@@ -64,6 +64,14 @@ class FollowerConfig(BaseModel):
         "(like Habitat's navmesh) also keeps the radius plus a few cm from the mesh, so steps the map "
         "allowed at the bare radius bumped at door jambs.",
     )
+    keep_heading_deg: float = Field(
+        default=20.0, ge=0, le=90,
+        description="A free forward step is taken while the heading is at most this far off the path's direction "
+        "and the agent within `keep_offset_m` of the path (deg; 0: always the heading nearest the look-ahead "
+        "bearing). With 30° turns a path between two headings made the nearest one alternate, a turn every "
+        "step or two forward; kept, the heading changes once the agent has drifted `keep_offset_m` off.",
+    )
+    keep_offset_m: float = Field(default=0.2, ge=0, description="Sideways distance from the path a kept heading may drift (m).")
     max_detour_deg: float = Field(
         default=45.0, ge=0, le=180,
         description="Headings more than this off the look-ahead bearing are never taken (deg). A sideways "
@@ -209,12 +217,29 @@ class WaypointFollower:
                 return FollowerDecision(None, "reached", target, path)
             status: FollowStatus = "moving" if action == Action.MOVE_FORWARD else "turning"
             return FollowerDecision(action, status, target, path)
+        if self._keeps_heading(obstacle, frame, pose, yaw, path, s_pose):
+            return FollowerDecision(Action.MOVE_FORWARD, "moving", point_at_arclength(path, s_pose + c.lookahead_m), path)
         for lookahead in (c.lookahead_m, c.short_lookahead_m):
             target = point_at_arclength(path, s_pose + lookahead)
             action = self._toward(obstacle, frame, pose, yaw, target)
             if action is not None:
                 return FollowerDecision(action, "moving" if action == Action.MOVE_FORWARD else "turning", target, path)
         return FollowerDecision(None, "blocked", target, path)
+
+    def _keeps_heading(self, obstacle: NDArray[np.bool_], frame: GridFrame, pose: NDArray[np.float64], yaw: float,
+                       path: NDArray[np.float64], s_pose: float) -> bool:
+        """Whether the current heading is kept (`keep_heading_deg`, `keep_offset_m`) for a free step forward."""
+        c, b = self.config, self.body
+        if c.keep_heading_deg <= 0:
+            return False
+        here, ahead = point_at_arclength(path, s_pose), point_at_arclength(path, s_pose + b.forward_step_m)
+        if float(np.linalg.norm(ahead - here)) < 1e-6 or float(np.linalg.norm(pose - here)) > c.keep_offset_m:
+            return False
+        direction = math.atan2(ahead[1] - here[1], ahead[0] - here[0])
+        if abs(_wrap(yaw - direction)) > math.radians(c.keep_heading_deg) + 1e-9:
+            return False
+        step = b.forward_step_m
+        return free_run_m(obstacle, frame, pose, yaw, b.radius_m + c.clearance_margin_m, step) >= step - 1e-9
 
     def _toward(
         self, obstacle: NDArray[np.bool_], frame: GridFrame, pose: NDArray[np.float64], yaw: float,
@@ -231,11 +256,12 @@ class WaypointFollower:
         offsets = sorted(range(-(n // 2), n - n // 2),
                          key=lambda k: (round(abs(_wrap(yaw + k * turn - bearing)), 9), abs(k), k))
         step = b.forward_step_m
+        clearance = b.radius_m + self.config.clearance_margin_m
         for k in offsets:
             if abs(_wrap(yaw + k * turn - bearing)) > math.radians(self.config.max_detour_deg) + 1e-9 and k != offsets[0]:
                 break
             heading = yaw + k * turn
-            if free_run_m(obstacle, frame, pose, heading, b.radius_m + self.config.clearance_margin_m, step) >= step - 1e-9:
+            if free_run_m(obstacle, frame, pose, heading, clearance, step) >= step - 1e-9:
                 if k == 0:
                     return Action.MOVE_FORWARD
                 return Action.TURN_LEFT if k > 0 else Action.TURN_RIGHT

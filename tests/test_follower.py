@@ -221,3 +221,20 @@ def test_path_helpers():
     np.testing.assert_allclose(point_at_arclength(path, 9.0), [2.0, 2.0])
     np.testing.assert_allclose(to_agent_frame(np.array([1.0, 1.0]), math.pi / 2, np.array([0.0, 1.0])), [0.0, 1.0],
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("keep_deg", [0.0, 20.0])
+def test_a_path_between_two_headings_is_followed_without_a_turn_per_step(keep_deg: float) -> None:
+    """A straight path 15° off the two nearest 30° headings: kept headings take under one turn per five
+    steps forward; the nearest-heading rule (keep_heading_deg = 0) turns once every step or two."""
+    layers = make_layers(room())
+    start, goal = np.array([1.0, 5.0]), np.array([9.0, 5.0])
+    path = np.vstack([start, goal])
+    world = Kinematics(layers, start, math.radians(15.0))  # the headings are 15° + k·30°: 0° lies between two
+    status, actions = drive(WaypointFollower(FollowerConfig(keep_heading_deg=keep_deg)), world, path, 200)
+    assert status == "reached" and world.collisions == 0
+    turns, forward = sum(a != Action.MOVE_FORWARD for a in actions), actions.count(Action.MOVE_FORWARD)
+    if keep_deg:
+        assert turns * 5 < forward, (turns, forward)
+    else:
+        assert turns * 3 >= forward, (turns, forward)  # the oscillation the kept heading removes
