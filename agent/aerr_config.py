@@ -273,6 +273,14 @@ class NavigateConfig(_Section):
     reach_m: float = Field(
         default=1.0, gt=0, description="With no path left, a target this close (m) counts as reached: a view point's reach."
     )
+    unreachable_retries: int = Field(
+        default=2, ge=0,
+        description="Beyond the paper. A confirmed target with no way to it (no path, or locomotion gave up) is set "
+                    "aside for `retry_after_steps` steps, this many times, before it is rejected (0: rejected at "
+                    "once): addresses targets confirmed across a room or through a doorway before the way there is "
+                    "mapped, which were never chased again.",
+    )
+    retry_after_steps: int = Field(default=30, ge=1, description="Steps a target without a way to it is set aside.")
 
 
 class AerrConfig(BaseModel):

@@ -56,8 +56,10 @@ class NavigateMode:
         ctx.frontier_xy = (float(target.center_xyz[0]), float(target.center_xyz[1]))
         if target.distance_xy_m(ctx.xy) <= c.stop_radius_m and target.faces(ctx.xy, c.approach_side_max_deg)[0]:
             return emit(Event.REACHED)
-        if s.steps > c.max_steps or s.given_up:
+        if s.steps > c.max_steps:
             return self._reject(target)
+        if s.given_up:
+            return self._no_way(ctx, target)
         n_rec = self.config.recovery.n_rec
         if self.config.use_recovery and s.steps > n_rec and self.motion.stuck(n_rec, self.config.recovery.d_rec_m):
             self.motion.restart_trail()
@@ -69,7 +71,16 @@ class NavigateMode:
             return act(move.action)
         if target.distance_xy_m(ctx.xy) <= c.reach_m:  # as close as the map lets it get
             return emit(Event.REACHED)
-        return self._reject(target)
+        return self._no_way(ctx, target)
+
+    def _no_way(self, ctx: StepContext, target: TargetCandidate) -> Act:
+        """No way to the target now: set aside (`NavigateConfig.unreachable_retries`), else rejected."""
+        c = self.config.navigate
+        if target.set_asides >= c.unreachable_retries:
+            return self._reject(target)
+        self.targets.set_aside(target, ctx.step + c.retry_after_steps)
+        self.state.target = None
+        return emit(Event.TARGET_REJECTED)
 
     def _reject(self, target: TargetCandidate) -> Act:
         self.targets.reject(target)

@@ -9,7 +9,8 @@ least `min_detection_share` of the frames that looked at it: a real object is re
 most frames that see it, a hallucinated box or a confusion (a chair called a sofa) in few,
 however long the agent looks. A candidate can lose its confirmation that way while the agent
 approaches it (the re-check at approach). One that a visit failed to confirm (`reject`) is
-kept as rejected so it is not chased again.
+kept as rejected so it is not chased again; one with no way to it yet is set aside a while
+(`set_aside`).
 """
 
 from __future__ import annotations
@@ -59,6 +60,8 @@ class TargetCandidate:
     score: float = 0.0
     looks: set[int] = field(default_factory=set)  # frames whose view held the candidate (detected or not)
     rejected: bool = False
+    set_aside_until: int = -1  # step before which it is not chased (no way to it was found)
+    set_asides: int = 0
     seen_from_xy: list[tuple[float, float]] = field(default_factory=list)  # camera xy (m) of the detections
 
     def faces(self, xy: NDArray[np.float64], max_angle_deg: float) -> NDArray[np.bool_]:
@@ -90,6 +93,7 @@ class TargetMemory:
     def __init__(self, config: TargetConfig | None = None) -> None:
         self.config = config or TargetConfig()
         self.candidates: list[TargetCandidate] = []
+        self.step = 0  # the step of the last `observe`
 
     def add_detection(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
                       T_world_cam: NDArray[np.float64], category: str, score: float, step: int,
@@ -120,6 +124,7 @@ class TargetMemory:
                 step: int) -> None:
         """Count this frame as a look at every live candidate it sees (detected in it or not)."""
         c = self.config
+        self.step = step
         h, w = depth_m.shape
         R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
         for candidate in self.candidates:
@@ -146,8 +151,8 @@ class TargetMemory:
         return n >= self.config.confirm_views and n >= self.config.min_detection_share * len(candidate.looks | candidate.views)
 
     def confirmed(self, floor_id: int | None) -> list[TargetCandidate]:
-        """Confirmed, not rejected candidates on a floor, most seen first."""
-        out = [c for c in self.candidates if not c.rejected and self.is_confirmed(c)
+        """Confirmed candidates on a floor, neither rejected nor set aside, most seen first."""
+        out = [c for c in self.candidates if not c.rejected and c.set_aside_until <= self.step and self.is_confirmed(c)
                and (floor_id is None or c.floor_id == floor_id)]
         return sorted(out, key=lambda c: (-len(c.views), c.candidate_id))
 
@@ -160,3 +165,8 @@ class TargetMemory:
 
     def reject(self, candidate: TargetCandidate) -> None:
         candidate.rejected = True
+
+    def set_aside(self, candidate: TargetCandidate, until_step: int) -> None:
+        """Not chased before `until_step` (no way to it now); `confirmed` lists it again from then on."""
+        candidate.set_aside_until = until_step
+        candidate.set_asides += 1

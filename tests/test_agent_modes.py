@@ -586,3 +586,25 @@ def test_a_stair_sighting_seen_side_on_sends_the_agent_to_its_stairwell_edge(wor
     assert head.kind is VisitKind.STAIR_FRONTIER
     assert 2.6 <= head.xy[0] <= 5.4 and 2.6 <= head.xy[1] <= 6.4  # on the block's edge
     assert reminisce.state.sighting_frontiers[0] == [head.xy]
+
+
+def test_a_target_with_no_way_to_it_is_set_aside_then_rejected(world) -> None:
+    """Locomotion gives up on a confirmed target: it is set aside `retry_after_steps` steps, and chased again
+    after, `unreachable_retries` times; then it is rejected."""
+    agent, obs = warmed_agent(world)
+    ctx = context(agent, obs)
+    navigate, targets, c = agent.parts.modes[Mode.NAVIGATE], agent.parts.targets, agent.config.navigate
+    target = confirmed_target(agent, ctx.xy, 3.0, ctx.floor_id)
+    step = ctx.step
+    for _ in range(c.unreachable_retries + 1):
+        targets.step = step
+        at = dataclasses.replace(ctx, step=step)
+        navigate.step(at)  # on its way, or no path there
+        navigate.give_up(at)
+        assert navigate.step(at) == emit(Event.TARGET_REJECTED)
+        assert targets.confirmed(ctx.floor_id) == []
+        step += c.retry_after_steps
+        targets.step = step
+        if not target.rejected:
+            assert targets.confirmed(ctx.floor_id) == [target]
+    assert target.rejected and target.set_asides == c.unreachable_retries
