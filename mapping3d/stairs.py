@@ -164,10 +164,10 @@ def _flight_chains(regions: list[NDArray[np.int64]], height_m: NDArray[np.float6
         return k
 
     r_lo, r_hi = config.rise_range_m
-    for a, b in itertools.permutations(range(len(regions)), 2):
+    sized = [k for k, cells in enumerate(regions) if len(cells) >= config.min_cells_per_tread]
+    for a, b in itertools.permutations(sized, 2):
         rise = ends[b][0] - ends[a][1]
-        if r_lo - 0.02 <= rise <= r_hi + 0.02 and len(regions[a]) >= config.min_cells_per_tread \
-                and len(regions[b]) >= config.min_cells_per_tread:
+        if r_lo - 0.02 <= rise <= r_hi + 0.02:
             gap = np.hypot(*(ends[a][3][:, None, :] - ends[b][2][None, :, :]).transpose(2, 0, 1)).min()
             if gap <= config.max_landing_move_m:
                 parent[root(a)] = root(b)
