@@ -109,12 +109,15 @@ class ReminisceMode:
         nearest frontier beside a stair sighting (`ReminisceConfig.sighting_frontiers`)."""
         s, c, floor = self.state, self.config.reminisce, ctx.floor_id
         head = s.queue[0].kind if s.queue else None
-        if floor is None or head not in (None, VisitKind.STAIR_KEYPOINT) or self.stairs.stairs_to_try(ctx, self._finish_left()):
+        if floor is None or head not in (None, VisitKind.STAIR_KEYPOINT):
             return
         visited = s.sighting_frontiers.setdefault(floor, [])
-        if len(visited) >= c.sighting_frontier_visits:
+        if len(visited) >= c.sighting_frontier_visits or self.stairs.stairs_to_try(ctx, self._finish_left()):
             return
-        frontiers = np.array([f.xy_m for f in open_frontiers(ctx, self.config, self.ledger)], float).reshape(-1, 2)
+
+        def frontiers() -> NDArray[np.float64]:
+            return np.array([f.xy_m for f in open_frontiers(ctx, self.config, self.ledger)], float).reshape(-1, 2)
+
         if (xy := self.stairs.sighting_frontier(ctx, frontiers, visited)) is not None:
             visited.append(xy)
             s.queue.insert(0, Visit(VisitKind.STAIR_FRONTIER, xy))

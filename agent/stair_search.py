@@ -7,6 +7,7 @@ its own (the modes do). Positions are world xy (m).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -70,20 +71,22 @@ class StairSearch:
             return None
         return self.sightings.goal(floor_id, self.known_flight_xy(floor_id))
 
-    def sighting_frontier(self, ctx: StepContext, frontiers_xy: NDArray[np.float64],
+    def sighting_frontier(self, ctx: StepContext, frontiers_xy: Callable[[], NDArray[np.float64]],
                           visited_xy: list[tuple[float, float]]) -> tuple[float, float] | None:
-        """The frontier (of (N, 2) `frontiers_xy`) nearest the agent on the edge of a stairwell: unknown
-        cells joined to a stair sighting of this floor within `sighting_frontier_radius_m` of it; not within
-        1 m of a visited one. None if none (`ReminisceConfig.sighting_frontiers`)."""
+        """The frontier nearest the agent on the edge of a stairwell: unknown cells joined to a stair
+        sighting of this floor within `sighting_frontier_radius_m` of it; not within 1 m of a visited
+        one. `frontiers_xy` gives the floor's frontiers (N, 2), asked for only when the floor has
+        sightings. None if none (`ReminisceConfig.sighting_frontiers`)."""
         c, layers = self.config.reminisce, ctx.layers
-        if (not (self.sightings_on() and c.sighting_frontiers) or ctx.floor_id is None or layers is None
-                or not len(frontiers_xy)):
+        if not (self.sightings_on() and c.sighting_frontiers) or ctx.floor_id is None or layers is None:
             return None
         cells = self.sightings.cells_xy(ctx.floor_id)
         if not len(cells):
             return None
+        xy = np.asarray(frontiers_xy(), float).reshape(-1, 2)
+        if not len(xy):
+            return None
         well = stairwell_mask(layers, cells, c.sighting_frontier_radius_m)
-        xy = np.asarray(frontiers_xy, float).reshape(-1, 2)
         i, j, inside = layers.frame.ij_from_xy(xy)
         shape = layers.frame.shape
         ok = inside & well[np.clip(i, 0, shape[0] - 1), np.clip(j, 0, shape[1] - 1)]

@@ -238,8 +238,13 @@ class WaypointFollower:
         direction = math.atan2(ahead[1] - here[1], ahead[0] - here[0])
         if abs(_wrap(yaw - direction)) > math.radians(c.keep_heading_deg) + 1e-9:
             return False
-        step = b.forward_step_m
-        return free_run_m(obstacle, frame, pose, yaw, b.radius_m + c.clearance_margin_m, step) >= step - 1e-9
+        return self._free_step(obstacle, frame, pose, yaw)
+
+    def _free_step(self, obstacle: NDArray[np.bool_], frame: GridFrame, pose: NDArray[np.float64], heading: float) -> bool:
+        """Whether one forward step along `heading` keeps the body's radius plus the margin from obstacles."""
+        step = self.body.forward_step_m
+        clearance = self.body.radius_m + self.config.clearance_margin_m
+        return free_run_m(obstacle, frame, pose, heading, clearance, step) >= step - 1e-9
 
     def _toward(
         self, obstacle: NDArray[np.bool_], frame: GridFrame, pose: NDArray[np.float64], yaw: float,
@@ -255,13 +260,11 @@ class WaypointFollower:
         # Candidate offsets k (heading yaw + k·turn), nearest the bearing first; ties → the smaller turn.
         offsets = sorted(range(-(n // 2), n - n // 2),
                          key=lambda k: (round(abs(_wrap(yaw + k * turn - bearing)), 9), abs(k), k))
-        step = b.forward_step_m
-        clearance = b.radius_m + self.config.clearance_margin_m
         for k in offsets:
             if abs(_wrap(yaw + k * turn - bearing)) > math.radians(self.config.max_detour_deg) + 1e-9 and k != offsets[0]:
                 break
             heading = yaw + k * turn
-            if free_run_m(obstacle, frame, pose, heading, clearance, step) >= step - 1e-9:
+            if self._free_step(obstacle, frame, pose, heading):
                 if k == 0:
                     return Action.MOVE_FORWARD
                 return Action.TURN_LEFT if k > 0 else Action.TURN_RIGHT
