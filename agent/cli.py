@@ -1,16 +1,49 @@
-"""`aerr-nav`: the command line. Heavy imports (open3d, torch, ompl) stay inside commands."""
+"""`aerr-nav`: the command line. Heavy imports (open3d, torch, ompl) stay inside commands.
+
+Any error a command raises is printed as one line, `error: <message>` (the project's errors
+name the file and field), with exit code 2; `--verbose` adds the traceback."""
 
 from __future__ import annotations
 
 import logging
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
+from typer.core import TyperGroup
+from typer.exceptions import TyperException
+
+
+def error_line(error: BaseException) -> str:
+    """One line for an error: the project's errors as they are (file: field: problem; the lines
+    of a multi-line message joined), a file system error with its path, anything else with its
+    type."""
+    if isinstance(error, OSError) and error.filename is not None:
+        return f"{error.filename}: {error.strerror or error}"
+    text = "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
+    if type(error).__module__.startswith("aerrnav."):
+        return text or type(error).__name__
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+class _OneLineErrors(TyperGroup):
+    """The top-level group: an exception escaping a command becomes `error: …` and exit code 2."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, TyperException, KeyboardInterrupt):  # exits, usage errors, ^C
+            raise
+        except Exception as error:
+            if ctx.params.get("verbose"):
+                logging.getLogger("aerrnav").exception("command failed")
+            typer.echo(f"error: {error_line(error)}", err=True)
+            raise typer.Exit(2) from error
+
 
 app = typer.Typer(help="AERR-Nav: multi-floor zero-shot object navigation on an Open3D mapping pipeline.",
-                  no_args_is_help=True, pretty_exceptions_enable=False)
+                  no_args_is_help=True, pretty_exceptions_enable=False, cls=_OneLineErrors)
 scenes_app = typer.Typer(help="Procedural multi-floor houses.", no_args_is_help=True)
 episodes_app = typer.Typer(help="ObjectNav episodes (Habitat v1 json.gz).", no_args_is_help=True)
 app.add_typer(scenes_app, name="scenes")
@@ -23,13 +56,21 @@ RecordsOpt = Annotated[bool, typer.Option("--records", help="Write each episode'
 
 
 @app.callback()
-def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug logging.")] = False) -> None:
+def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug logging; tracebacks of errors.")] = False) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
 
 
 def _fail(message: str) -> None:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
+
+
+def _floor_range(text: str) -> tuple[int, int]:
+    """`--floors` as N or MIN-MAX."""
+    lo, _, hi = text.partition("-")
+    if not (lo.isdigit() and (hi.isdigit() or not hi)) or int(hi or lo) < int(lo) or int(lo) < 1:
+        _fail(f"--floors: expected N or MIN-MAX (1 or more floors), got {text!r}")
+    return int(lo), int(hi or lo)
 
 
 @scenes_app.command("generate")
@@ -45,10 +86,7 @@ def scenes_generate(
     from aerrnav.datasets.houses import generate_house
     from aerrnav.datasets.scene import save_scene
 
-    overrides = {}
-    if floors:
-        lo, _, hi = floors.partition("-")
-        overrides = {"house": {"n_floors": (int(lo), int(hi or lo))}}
+    overrides = {"house": {"n_floors": _floor_range(floors)}} if floors else {}
     world = load_config(WorldConfig, config, **overrides)
     save_config(world, out / "world_config.yaml")
     for i in range(count):
@@ -226,8 +264,7 @@ def record(
     from aerrnav.datasets.simulator import SimConfig
     from aerrnav.datasets.survey import SurveyConfig
 
-    lo, _, hi = floors.partition("-")
-    loaded = load_scene(scene) if scene else generate_house(seed, HouseConfig(n_floors=(int(lo), int(hi or lo))))
+    loaded = load_scene(scene) if scene else generate_house(seed, HouseConfig(n_floors=_floor_range(floors)))
     try:
         recorded = record_sequence(loaded, out, SimConfig(width_px=width, height_px=height),
                                    SurveyConfig(max_steps=steps, seed=seed), seed)
