@@ -7,7 +7,7 @@ import logging
 import math
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 from aerrnav.agent.config import RunConfig, save_config
@@ -17,6 +17,8 @@ from aerrnav.agent.records import StepRecord, write_records
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.metrics import EpisodeResult, summarize
 from aerrnav.datasets.simulator import EmbeddedSim, UnreachableStartError
+
+SceneOrError: TypeAlias = EmbeddedSim | str  # a scene's simulator, or the reason its episodes cannot run
 
 log = logging.getLogger(__name__)
 
@@ -80,14 +82,55 @@ def _save_episode(out_dir: Path, run: EpisodeRun, agent: Agent, records: bool) -
     np.save(out_dir / "trajectories" / f"{episode_id}.npy", run.trajectory_xyz)
 
 
+def _error_row(episode: Episode, reason: str, config: RunConfig) -> EpisodeResult:
+    return EpisodeResult.error_row(episode.episode_id, episode.scene_id, episode.object_category, reason,
+                                   episode.geodesic_distance_m, config.success_distance_m, episode.inter_floor)
+
+
+def _open_scene(episode: Episode, scenes_dir: Path | None, config: RunConfig) -> SceneOrError:
+    """The simulator of the episode's scene, or why it cannot be had (logged)."""
+    from aerrnav.datasets.mesh_scene import load_scene
+
+    try:
+        path = resolve_scene_path(episode.scene_id, scenes_dir)
+    except FileNotFoundError as err:
+        log.error("%s", err)
+        return "scene_missing"
+    try:
+        return EmbeddedSim(load_scene(path), config.sim, seed=config.seed)
+    except (ValueError, OSError) as err:  # SceneFileError and unreadable meshes are ValueErrors
+        log.error("%s: %s", path, err)
+        return "scene_unreadable"
+
+
+def _run_one(episode: Episode, sim: SceneOrError, config: RunConfig) -> tuple[EpisodeRun | None, Agent | None,
+                                                                            EpisodeResult]:
+    """One episode's run, agent and result; an error row when it cannot run (logged)."""
+    if isinstance(sim, str):
+        return None, None, _error_row(episode, sim, config)
+    try:
+        agent = make_agent(config, sim)
+        run = run_episode(sim, agent, episode, config.success_distance_m)
+    except UnreachableStartError as err:
+        log.error("%s", err)
+        return None, None, _error_row(episode, "unreachable_start", config)
+    except Exception:  # a batch never stops on one episode
+        log.exception("episode %s could not be run", episode.episode_id)
+        return None, None, _error_row(episode, "evaluation_exception", config)
+    return run, agent, run.result
+
+
 def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Path, config: RunConfig,
-              limit: int | None = None, show_progress: bool = True, records: bool = False) -> dict[str, object]:
+              limit: int | None = None, show_progress: bool = True, records: bool = False,
+              skip_errors: bool = False) -> dict[str, object]:
     """Run every episode not yet in `out_dir/episodes.jsonl`; returns the summary of all results.
 
+    Every episode ends as a row: its result, or an error row (`EpisodeResult.error`) when its
+    scene is missing or unreadable, its start unreachable or its run raised; error rows count
+    as failures unless `skip_errors` leaves them out of the summary (which then says how many).
     records: write each episode's step records to `out_dir/records/<episode_id>.jsonl` as it
     finishes (agents without records, the oracle, write none).
     """
-    from aerrnav.datasets.mesh_scene import load_scene
     from tqdm import tqdm
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -99,28 +142,24 @@ def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Pat
         todo = todo[: max(0, limit - len(done))]
     todo.sort(key=lambda e: e.scene_id)
     results = list(done.values())
-    sims: dict[str, EmbeddedSim] = {}
+    sims: dict[str, SceneOrError] = {}
     bar = tqdm(todo, desc="episodes", unit="ep", disable=not show_progress)
     with results_path.open("a") as sink:
         for episode in bar:
             if episode.scene_id not in sims:
                 sims.clear()  # one scene in memory at a time
-                scene = load_scene(resolve_scene_path(episode.scene_id, scenes_dir))
-                sims[episode.scene_id] = EmbeddedSim(scene, config.sim, seed=config.seed)
-            sim = sims[episode.scene_id]
-            agent = make_agent(config, sim)
-            try:
-                run = run_episode(sim, agent, episode, config.success_distance_m)
-            except UnreachableStartError as err:
-                log.error("%s", err)
-                continue
-            results.append(run.result)
-            _save_episode(out_dir, run, agent, records)
-            sink.write(_json_line(run.result) + "\n")
+                sims[episode.scene_id] = _open_scene(episode, scenes_dir, config)
+            run, agent, result = _run_one(episode, sims[episode.scene_id], config)
+            results.append(result)
+            if run is not None and agent is not None:
+                _save_episode(out_dir, run, agent, records)
+            sink.write(_json_line(result) + "\n")
             sink.flush()
             summary = summarize(results)
             bar.set_postfix(SR=f"{summary['sr']:.3f}", SPL=f"{summary['spl']:.3f}")
-    summary = summarize(results)
+    summary = summarize([r for r in results if r.error is None] if skip_errors else results)
+    if skip_errors:
+        summary["errors_skipped"] = sum(r.error is not None for r in results)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     return summary
 
@@ -140,4 +179,9 @@ def format_summary(summary: dict[str, object]) -> str:
     for name, *keys in rows:
         lines.append(f"{name:<12} {cell(keys[0]):>8} {cell(keys[1]):>7} {cell(keys[2]):>7} {cell(keys[3]):>8} {cell(keys[4]):>8}")
     lines.append(f"success distance: {summary.get('success_distance_m')} m")
+    errors = summary.get("errors") or {}
+    if errors:
+        lines.append(f"error rows (counted as failures): {errors}")
+    if summary.get("errors_skipped"):
+        lines.append(f"error rows left out of the summary (--skip-errors): {summary['errors_skipped']}")
     return "\n".join(lines)

@@ -149,16 +149,17 @@ def run(
     limit: Annotated[Optional[int], typer.Option(help="Run at most this many episodes.")] = None,  # noqa: UP045
     success_distance: Annotated[Optional[float], typer.Option(help="Success distance (m).")] = None,  # noqa: UP045
     records: RecordsOpt = False,
+    skip_errors: Annotated[bool, typer.Option(help="Leave error rows (episodes that could not run) out of the summary.")] = False,
     config: ConfigOpt = None,
 ) -> None:
-    """Evaluate an agent on episodes; resumable (finished episodes are skipped)."""
+    """Evaluate an agent on episodes; resumable (finished episodes are skipped); every episode ends as a row."""
     from aerrnav.agent.batch import format_summary, run_batch
     from aerrnav.agent.config import RunConfig, load_config
     from aerrnav.datasets.habitat_io import load_episode_set
 
     run_config = load_config(RunConfig, config, agent=agent, success_distance_m=success_distance)
     summary = run_batch(load_episode_set(episodes).episodes, scenes, out, run_config, limit=limit,
-                        show_progress=sys.stderr.isatty(), records=records)
+                        show_progress=sys.stderr.isatty(), records=records, skip_errors=skip_errors)
     typer.echo(format_summary(summary))
 
 

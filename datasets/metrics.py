@@ -86,7 +86,8 @@ class EpisodeResult:
 
     Distances in metres: `distance_to_goal_m` is DTS (geodesic to the success region at
     the end), `geodesic_distance_m` the start distance l. `failure` names the failure
-    mode (None on success).
+    mode (None on success). `error` is set on an error row (the episode could not be run:
+    `unreachable_start`, `scene_missing`, ...); it counts as a failure.
     """
 
     episode_id: str
@@ -104,6 +105,15 @@ class EpisodeResult:
     success_distance_m: float
     stop_called: bool
     failure: str | None = None
+    error: str | None = None
+
+    @classmethod
+    def error_row(cls, episode_id: str, scene_id: str, object_category: str, reason: str,
+                  geodesic_distance_m: float, success_distance_m: float,
+                  inter_floor: bool | None = None) -> EpisodeResult:
+        """The row of an episode that could not be run: a failure with `error` = `reason`."""
+        return cls(episode_id, scene_id, object_category, False, 0.0, 0.0, math.nan, 0.0, 0, 0, inter_floor,
+                   geodesic_distance_m, success_distance_m, False, failure="error", error=reason)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict of the fields (JSON-ready apart from non-finite floats)."""
@@ -126,7 +136,7 @@ class EpisodeResult:
             "geodesic_distance_m",
             "success_distance_m",
         ):
-            values[name] = float(values[name])
+            values[name] = math.nan if values[name] is None else float(values[name])  # JSON null: not finite
         for name in ("steps", "floors_visited"):
             values[name] = int(values[name])
         return cls(**values)
@@ -156,8 +166,9 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, Any]:
 
     Keys: episodes, sr, spl, soft_spl, dts_m, mean_steps, the same prefixed with
     `inter_floor_` and `intra_floor_`, `unknown_floor_episodes`, `success_distance_m`
-    (None if the results mix several) and `failures` (count per failure mode). Means of
-    an empty split are None; DTS averages only finite distances.
+    (None if the results mix several), `failures` (count per failure mode) and `errors`
+    (error rows per reason; they count as failures everywhere). Means of an empty split are
+    None; DTS averages only finite distances.
     """
     summary = _block(results)
     summary |= _block([r for r in results if r.inter_floor is True], "inter_floor_")
@@ -168,4 +179,5 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         logger.warning("results mix success distances %s m", distances)
     summary["success_distance_m"] = distances[0] if len(distances) == 1 else None
     summary["failures"] = dict(Counter(r.failure for r in results if r.failure is not None))
+    summary["errors"] = dict(Counter(r.error for r in results if r.error is not None))
     return summary
