@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Protocol, TypeAlias, runtime_checkable
@@ -66,6 +67,27 @@ def read_results(path: Path) -> list[EpisodeResult]:
         except (json.JSONDecodeError, KeyError, TypeError) as err:
             log.warning("%s:%d: unreadable result line skipped (%s)", path, number, err)
     return results
+
+
+def drop_torn_tail(path: Path) -> None:
+    """Cut a last line without its newline (a run killed mid-write) so that appends start on a line
+    of their own; the cut line is logged."""
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    data = path.read_bytes()
+    if data.endswith(b"\n"):
+        return
+    keep = data.rfind(b"\n") + 1
+    log.warning("%s: torn last line dropped (%d bytes)", path, len(data) - keep)
+    with path.open("r+b") as handle:
+        handle.truncate(keep)
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write `text` to a temporary file beside `path`, then rename it over `path`."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _json_line(result: EpisodeResult) -> str:
@@ -136,6 +158,7 @@ def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Pat
     out_dir.mkdir(parents=True, exist_ok=True)
     save_config(config, out_dir / "config.yaml")
     results_path = out_dir / RESULTS_FILE
+    drop_torn_tail(results_path)
     done = {r.episode_id: r for r in read_results(results_path)}
     todo = [e for e in episodes if e.episode_id not in done]
     if limit is not None:
@@ -155,12 +178,13 @@ def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Pat
                 _save_episode(out_dir, run, agent, records)
             sink.write(_json_line(result) + "\n")
             sink.flush()
+            os.fsync(sink.fileno())
             summary = summarize(results)
             bar.set_postfix(SR=f"{summary['sr']:.3f}", SPL=f"{summary['spl']:.3f}")
     summary = summarize([r for r in results if r.error is None] if skip_errors else results)
     if skip_errors:
         summary["errors_skipped"] = sum(r.error is not None for r in results)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    write_atomically(out_dir / "summary.json", json.dumps(summary, indent=1, default=str))
     return summary
 
 

@@ -69,3 +69,16 @@ def test_an_error_row_survives_the_round_trip() -> None:
     row = EpisodeResult.error_row("e", "s.ply", "bed", "scene_missing", 3.0, 0.1, True)
     back = EpisodeResult.from_dict(json.loads(batch._json_line(row)))
     assert back.error == "scene_missing" and back.inter_floor is True and np.isnan(back.distance_to_goal_m)
+
+
+def test_a_torn_last_line_is_dropped_before_appending(world, tmp_path: Path) -> None:
+    scenes_dir, _, episodes = world
+    first = run_batch(episodes[:1], scenes_dir, tmp_path, _config(), show_progress=False)
+    results = tmp_path / batch.RESULTS_FILE
+    whole = results.read_text()
+    results.write_text(whole + whole[: len(whole) // 2])  # a second row cut by a kill mid-write
+    summary = run_batch(episodes[:2], scenes_dir, tmp_path, _config(), show_progress=False)
+    lines = results.read_text().splitlines()
+    assert len(lines) == 2 and all(json.loads(line) for line in lines)
+    assert summary["episodes"] == 2 and first["episodes"] == 1
+    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 2
