@@ -112,13 +112,6 @@ class ExploreConfig(_Section):
                     "to the stairs, the climb and the look around on arrival take 60–100 steps. Addresses leaving a "
                     "floor too late to search the next.",
     )
-    floor_budget_counts_chases: bool = Field(
-        default=True,
-        description="Beyond the paper. The steps of a NAVIGATE chase that ends without the target (rejected on a "
-                    "second look, unreachable, set aside) count toward `floor_budget_steps`. Addresses false "
-                    "detections holding the agent on the start floor: their chases are search time that the "
-                    "exploration-only count left out.",
-    )
     stair_frontiers: bool = Field(
         default=True,
         description="With reminiscing off, EXPLORE walks to a stair frontier (F_stair, paper Sec. 3.3) once the "
@@ -241,20 +234,6 @@ class ClimbConfig(_Section):
                     "flight's direction.",
     )
     landing_scan_turns: int = Field(default=12, ge=1, description="Turns of a landing scan at most (12 × 30°: a full turn).")
-    lookahead_m: float = Field(
-        default=1.0, ge=0,
-        description="Beyond the paper. The climb aims this far along the tread line past the agent (pure pursuit, "
-                    "held at a landing's corner) instead of at the next tread (0). Addresses zig-zag on flights: "
-                    "a tread 0.3 m ahead is more than half a 30° turn off after a few cm of sideways drift, so the "
-                    "aim alternated sides, a turn every step or two.",
-    )
-    keep_heading_deg: float = Field(
-        default=25.0, ge=0, le=90,
-        description="With `lookahead_m` > 0 and the last step not blocked, the agent turns only when the look-ahead "
-                    "point is more than this off its heading (deg; at least half a turn): on 30° headings the "
-                    "flight's axis can lie 15° off both, and the agent then drifts up to lookahead·tan(this − 15°) "
-                    "sideways between turns. A blocked step re-aims at the next tread at half a turn.",
-    )
 
 
 class InspectConfig(_Section):

@@ -35,9 +35,9 @@ class FloorLedger:
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)  # floor -> holes looked into
     railing_focus_choices: dict[int, int] = field(default_factory=dict)  # floor -> choices beside a railing
 
-    def count_explore_step(self, floor_id: int, steps: int = 1) -> int:
-        """`steps` more search steps on `floor_id` (exploration, failed chases); the floor's total."""
-        self.explore_steps[floor_id] = self.explore_steps.get(floor_id, 0) + steps
+    def count_explore_step(self, floor_id: int) -> int:
+        """One more exploration step on `floor_id`; the floor's total."""
+        self.explore_steps[floor_id] = self.explore_steps.get(floor_id, 0) + 1
         return self.explore_steps[floor_id]
 
     def finished_or_left(self, floor_id: int) -> bool:

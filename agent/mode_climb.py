@@ -20,7 +20,6 @@ from aerrnav.agent.step_context import StepContext
 from aerrnav.datasets.env import Action
 from aerrnav.mapping3d.mapper import Mapper
 from aerrnav.mapping3d.stairs import StairDetection
-from aerrnav.planning.follower import point_at_arclength, project_on_path
 from numpy.typing import NDArray
 
 AIM_OFFSETS_M = (0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45)  # sideways aim shifts, one more per blocked step
@@ -57,38 +56,15 @@ def climb_line(stair: StairDetection, going_up: bool, overshoot_m: float) -> NDA
     return np.array(line)
 
 
-def lookahead_point(line: NDArray[np.float64], xy: NDArray[np.float64], lookahead_m: float,
-                    corner_deg: float = 45.0, max_off_m: float = 0.35) -> NDArray[np.float64] | None:
-    """The point of the line `lookahead_m` of arc length past the agent's projection onto it, held
-    at the next corner (a turn of more than `corner_deg` between segments: a landing), so the aim
-    never cuts across to the next flight; None while the agent is more than `max_off_m` off the line."""
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
-    s = project_on_path(line, xy)
-    if math.dist(xy, point_at_arclength(line, s)) > max_off_m:
-        return None
-    limit = s + lookahead_m
-    seg = np.diff(line, axis=0)
-    heading = np.arctan2(seg[:, 1], seg[:, 0])
-    turn = np.abs((np.diff(heading) + math.pi) % (2 * math.pi) - math.pi)
-    corners = cum[1:-1][(turn > math.radians(corner_deg)) & (cum[1:-1] > s + 1e-6)]
-    if corners.size:
-        limit = min(limit, float(corners[0]))
-    return point_at_arclength(line, limit)
-
-
-def aim_point(line: NDArray[np.float64], xy: NDArray[np.float64], arrived: bool, offset_m: float,
-              lookahead_m: float = 0.0) -> NDArray[np.float64]:
-    """Where to head on the line: the first point ahead of the agent (never a passed one), or with
-    `lookahead_m` > 0 the look-ahead point (`lookahead_point`); past the line's end but not on the
-    new floor (treads mapped part way up), on in the flight's direction; on the new floor, its end.
-    Shifted `offset_m` sideways (left positive): seen from one side, treads give a line off the
-    flight's centre."""
+def aim_point(line: NDArray[np.float64], xy: NDArray[np.float64], arrived: bool, offset_m: float) -> NDArray[np.float64]:
+    """Where to head on the line: the first point ahead of the agent (never a passed one); past the
+    line's end but not on the new floor (treads mapped part way up), on in the flight's direction;
+    on the new floor, its end. Shifted `offset_m` sideways (left positive): seen from one side,
+    treads give a line off the flight's centre."""
     d = np.linalg.norm(line - xy, axis=1)
     k = int(np.argmin(d))
     passed = k + 1 < len(line) and float(np.dot(xy - line[k], line[k + 1] - line[k])) > 0
     aim = line[min(k + 1, len(line) - 1)] if d[k] < 0.35 or passed else line[k]
-    if lookahead_m > 0 and len(line) >= 2 and (ahead_xy := lookahead_point(line, xy, lookahead_m)) is not None:
-        aim = ahead_xy
     if arrived and math.dist(xy, line[-1]) > 0.4:
         aim = line[-1]
     elif (not arrived and k == len(line) - 1 and len(line) >= 2
@@ -183,12 +159,8 @@ class ClimbMode:
                 s.scan_turns_left -= 1
                 return act(Action.TURN_LEFT)
             s.scan_turns_left = 0
-        # Blocked: aim at the next tread again, shifted sideways, and turn at half a turn off it.
-        pursuit = c.lookahead_m > 0 and not ctx.observation.collided
-        aim = aim_point(line, ctx.xy, arrived, AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)],
-                        c.lookahead_m if pursuit else 0.0)
+        aim = aim_point(line, ctx.xy, arrived, AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)])
         bearing = ctx.bearing_rad(aim)
-        tolerance_deg = max(c.keep_heading_deg, 0.5 * self.turn_deg) if pursuit else 0.5 * self.turn_deg
-        if abs(bearing) > math.radians(tolerance_deg):
+        if abs(bearing) > 0.5 * math.radians(self.turn_deg):
             return act(Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT)
         return act(Action.MOVE_FORWARD)

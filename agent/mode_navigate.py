@@ -1,9 +1,7 @@
 """NAVIGATE (paper Sec. 3.4): approach the nearest confirmed target and STOP; verify on the way.
 
 A target looked at again and not detected (a hallucination, a confusion) is rejected, as is
-one not reached in `max_steps` steps; the agent then explores on. With
-`ExploreConfig.floor_budget_counts_chases`, the steps of a chase that ends without the target
-count toward the floor's budget.
+one not reached in `max_steps` steps; the agent then explores on.
 """
 
 from __future__ import annotations
@@ -13,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
 from aerrnav.agent.approach import approach_goal, nearest_point
-from aerrnav.agent.floor_ledger import FloorLedger
 from aerrnav.agent.modes import Act, Event, act, emit
 from aerrnav.agent.motion import Motion
 from aerrnav.agent.step_context import StepContext
@@ -32,9 +29,8 @@ class NavigateState:
 
 
 class NavigateMode:
-    def __init__(self, config: AerrConfig, targets: TargetMemory, ledger: FloorLedger, motion: Motion,
-                 follower: FollowerConfig) -> None:
-        self.config, self.targets, self.ledger, self.motion, self.follower = config, targets, ledger, motion, follower
+    def __init__(self, config: AerrConfig, targets: TargetMemory, motion: Motion, follower: FollowerConfig) -> None:
+        self.config, self.targets, self.motion, self.follower = config, targets, motion, follower
         self.state = NavigateState()
 
     def enter(self, ctx: StepContext) -> None:
@@ -46,9 +42,7 @@ class NavigateMode:
 
     def step(self, ctx: StepContext) -> Act:
         s, c = self.state, self.config.navigate
-        if s.target is not None and s.target.rejected:  # rejected on a look from another mode
-            self._drop_chase(ctx)
-        if s.target is None:
+        if s.target is None or s.target.rejected:
             confirmed = self.targets.confirmed(ctx.floor_id)
             if not confirmed:
                 return emit(Event.TARGET_REJECTED)
@@ -56,13 +50,14 @@ class NavigateMode:
             s.steps, s.approach, s.given_up = 0, None, False
         target = s.target
         if not self.targets.is_confirmed(target):  # looked at again and not detected
-            return self._drop_chase(ctx)
+            s.target = None
+            return emit(Event.TARGET_REJECTED)
         s.steps += 1
         ctx.frontier_xy = (float(target.center_xyz[0]), float(target.center_xyz[1]))
         if target.distance_xy_m(ctx.xy) <= c.stop_radius_m and target.faces(ctx.xy, c.approach_side_max_deg)[0]:
             return emit(Event.REACHED)
         if s.steps > c.max_steps:
-            return self._reject(ctx, target)
+            return self._reject(target)
         if s.given_up:
             return self._no_way(ctx, target)
         n_rec = self.config.recovery.n_rec
@@ -82,19 +77,14 @@ class NavigateMode:
         """No way to the target now: set aside (`NavigateConfig.unreachable_retries`), else rejected."""
         c = self.config.navigate
         if target.set_asides >= c.unreachable_retries:
-            return self._reject(ctx, target)
+            return self._reject(target)
         self.targets.set_aside(target, ctx.step + c.retry_after_steps)
-        return self._drop_chase(ctx)
+        self.state.target = None
+        return emit(Event.TARGET_REJECTED)
 
-    def _reject(self, ctx: StepContext, target: TargetCandidate) -> Act:
+    def _reject(self, target: TargetCandidate) -> Act:
         self.targets.reject(target)
-        return self._drop_chase(ctx)
-
-    def _drop_chase(self, ctx: StepContext) -> Act:
-        """The chase ends without the target; its steps count toward the floor's budget when asked."""
-        if self.config.explore.floor_budget_counts_chases and ctx.floor_id is not None:
-            self.ledger.count_explore_step(ctx.floor_id, self.state.steps)
-        self.state.target, self.state.steps = None, 0
+        self.state.target = None
         return emit(Event.TARGET_REJECTED)
 
     def _goal(self, ctx: StepContext, target: TargetCandidate) -> NDArray[np.float64]:

@@ -64,7 +64,7 @@ def build_episode_parts(config: AerrConfig, backends: Backends, body: AgentBody)
         Mode.REMINISCE: ReminisceMode(config, targets, keypoints, ledger, motion, stairs, backends, handoff, turn),
         Mode.CLIMB: ClimbMode(config.climb, mapper, ledger, motion, handoff, turn),
         Mode.INSPECT: InspectMode(config.inspect, targets, motion, stairs, holes, handoff, turn),
-        Mode.NAVIGATE: NavigateMode(config, targets, ledger, motion, config.follower),
+        Mode.NAVIGATE: NavigateMode(config, targets, motion, config.follower),
         Mode.DONE: DoneMode(),
     }
     return EpisodeParts(mapper, targets, sightings, keypoints, ledger, motion, stairs, handoff, modes)

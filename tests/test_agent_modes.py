@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from aerrnav.agent import mode_explore, mode_reminisce
 from aerrnav.agent.handoff import ClimbOrder
-from aerrnav.agent.mode_climb import climb_line, lookahead_point
+from aerrnav.agent.mode_climb import climb_line
 from aerrnav.agent.mode_explore import open_frontiers
 from aerrnav.agent.modes import TRANSITIONS, Event, Mode, act, emit
 from aerrnav.agent.reminisce_plan import Visit, VisitKind
@@ -385,32 +385,6 @@ def test_a_climb_past_the_mapped_end_walks_on(world) -> None:
     assert climb.step(dataclasses.replace(ctx, yaw=0.0)) == act(Action.MOVE_FORWARD)
 
 
-def test_a_climb_keeps_a_heading_15_degrees_off_the_flight(world) -> None:
-    """A flight whose axis lies between two 30° headings: with the look-ahead the agent walks on
-    a few centimetres off the axis instead of turning toward the next tread every step."""
-    agent, obs = warmed_agent(world)
-    ctx = context(agent, obs)
-    x0, y0 = float(ctx.xy[0]), float(ctx.xy[1])
-    box = stair_at(ctx.xy, ctx.floor_id, None)
-    treads = np.array([[x0 + 0.3 * k, y0 - 0.05, 0.17 * k] for k in range(1, 9)])  # +x is up, 5 cm to the right
-    stair = StairDetection(ctx.floor_id, None, box.footprint_xy_m, box.cells_ij, (x0 - 0.3, y0, 0.0), None,
-                           0.0, 0.0, 0.17, 0.3, 8, (0.17, 1.4), 0.9, treads)
-    tilted = dataclasses.replace(ctx, yaw=math.radians(15.0))
-    climb = _climb_from(agent, ctx, stair, ctx.floor_id, steps=3)
-    assert climb.step(tilted) == act(Action.MOVE_FORWARD)
-    blocked = dataclasses.replace(tilted, observation=dataclasses.replace(tilted.observation, collided=True))
-    assert climb.step(blocked) == act(Action.TURN_RIGHT)  # a blocked step re-aims at the next tread
-    climb.config = climb.config.model_copy(update={"lookahead_m": 0.0})  # aim at the next tread: 24° off
-    assert climb.step(tilted) == act(Action.TURN_RIGHT)
-
-
-def test_the_climb_look_ahead_stops_at_a_landing():
-    line = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]])  # up, across the landing, back
-    assert np.allclose(lookahead_point(line, np.array([1.5, 0.0]), 1.0), [2.0, 0.0])
-    assert np.allclose(lookahead_point(line, np.array([0.5, 0.05]), 1.0), [1.5, 0.0])
-    assert lookahead_point(line, np.array([1.0, 0.6]), 1.0) is None  # off the line: aim at the treads
-
-
 def test_a_climb_on_the_new_floor_ends_even_short_of_its_line(world) -> None:
     """On the new floor's level, the line's end (extrapolated past the last tread) may lie in a
     wall: after `level_max_steps` steps the climb is done anyway, not failed."""
@@ -492,26 +466,6 @@ def test_navigate_reached_or_rejected(world) -> None:
     assert navigate.step(ctx) == emit(Event.REACHED)
     assert agent.parts.modes[Mode.DONE].step(ctx) == act(Action.STOP)
     _covers(Mode.NAVIGATE, Event.REACHED)
-
-
-def test_a_chase_that_ends_without_the_target_counts_toward_the_floor_budget(world) -> None:
-    agent, obs = warmed_agent(world)
-    ctx = context(agent, obs)
-    navigate, ledger = agent.parts.modes[Mode.NAVIGATE], agent.parts.ledger
-    target = confirmed_target(agent, ctx.xy + np.array([3.0, 0.0]), 3.0, ctx.floor_id)
-    before = ledger.explore_steps.get(ctx.floor_id, 0)
-    for _ in range(3):
-        assert navigate.step(ctx).event is None
-    agent.parts.targets.reject(target)  # looked at again and not detected
-    assert navigate.step(ctx) == emit(Event.TARGET_REJECTED)
-    assert ledger.explore_steps[ctx.floor_id] == before + 3
-    navigate.config = navigate.config.model_copy(
-        update={"explore": navigate.config.explore.model_copy(update={"floor_budget_counts_chases": False})})
-    target = confirmed_target(agent, ctx.xy + np.array([3.0, 0.0]), 3.0, ctx.floor_id)
-    navigate.step(ctx)
-    agent.parts.targets.reject(target)
-    assert navigate.step(ctx) == emit(Event.TARGET_REJECTED)
-    assert ledger.explore_steps[ctx.floor_id] == before + 3
 
 
 def test_a_target_is_stopped_at_only_from_the_side_it_was_seen_from(world) -> None:
