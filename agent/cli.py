@@ -131,12 +131,9 @@ def episodes_generate(
 def episodes_info(file: Annotated[Path, typer.Argument(help="Split file (…/val.json.gz) or shard.")]) -> None:
     """Counts per category and floor relation, distance statistics."""
     from aerrnav.datasets.episode_stats import episode_statistics, format_statistics
-    from aerrnav.datasets.habitat_io import EpisodeFileError, load_episode_set
+    from aerrnav.datasets.habitat_io import load_episode_set
 
-    try:
-        stats = episode_statistics(load_episode_set(file))
-    except EpisodeFileError as err:
-        _fail(str(err))
+    stats = episode_statistics(load_episode_set(file))
     typer.echo(format_statistics(stats))
 
 
@@ -176,23 +173,14 @@ def ablate(
     config: ConfigOpt = None,
 ) -> None:
     """Run AERR presets on the same episodes (each resumable) and tabulate them beside the paper's figures."""
-    from aerrnav.agent.ablate import (
-        UnknownPresetError,
-        ablation_rows,
-        parse_presets,
-        run_ablation,
-        write_ablation,
-    )
+    from aerrnav.agent.ablate import ablation_rows, parse_presets, run_ablation, write_ablation
     from aerrnav.agent.aerr_config import PRESETS
-    from aerrnav.agent.config import ConfigError, RunConfig, load_config
-    from aerrnav.datasets.habitat_io import EpisodeFileError, load_episode_set
+    from aerrnav.agent.config import RunConfig, load_config
+    from aerrnav.datasets.habitat_io import load_episode_set
 
-    try:
-        names = parse_presets(presets, PRESETS)
-        base = load_config(RunConfig, config, success_distance_m=success_distance, noisy_detector=noisy_detector or None)
-        split = load_episode_set(episodes)
-    except (UnknownPresetError, ConfigError, EpisodeFileError) as error:
-        _fail(str(error))
+    names = parse_presets(presets, PRESETS)
+    base = load_config(RunConfig, config, success_distance_m=success_distance, noisy_detector=noisy_detector or None)
+    split = load_episode_set(episodes)
     summaries = run_ablation(split.episodes, scenes, out, names, base, limit=limit, records=records,
                              show_progress=sys.stderr.isatty())
     typer.echo(write_ablation(ablation_rows(summaries), base.success_distance_m, out), nl=False)
@@ -284,21 +272,15 @@ def map_command(
 ) -> None:
     """Map an RGB-D sequence: TSDF mesh and cloud, floors, stairs, doors, per-floor layers, trajectory."""
     from aerrnav.agent.config import load_config, save_config
-    from aerrnav.datasets.sequences import SequenceFileError
     from aerrnav.mapping3d.batch_map import map_sequence
     from aerrnav.mapping3d.mapper import MapperConfig
-    from aerrnav.mapping3d.trajectory import TrajectoryFileError
 
     mapper_config = load_config(MapperConfig, config)
     if odometry:  # a handheld or pose-free sequence: no agent height to place the camera on a floor
         mapper_config = mapper_config.model_copy(update={"camera_height_m": None})
     out.mkdir(parents=True, exist_ok=True)
     save_config(mapper_config, out / "mapper_config.yaml")
-    try:
-        run = map_sequence(sequence, out, mapper_config, odometry=odometry, show_progress=sys.stderr.isatty(),
-                           limit=limit)
-    except (SequenceFileError, TrajectoryFileError) as error:
-        _fail(str(error))
+    run = map_sequence(sequence, out, mapper_config, odometry=odometry, show_progress=sys.stderr.isatty(), limit=limit)
     ate = f", odometry ATE {run.ate_rmse_m:.3f} m" if run.ate_rmse_m is not None else ""
     typer.echo(f"{run.frames_used}/{run.frames} frames: {run.floors} floors, {run.stairs} stairs, {run.doors} doors{ate}")
     typer.echo(f"map in {out.resolve()}")
@@ -310,13 +292,10 @@ def view_command(
     png: Annotated[Optional[Path], typer.Option(help="Write a PNG instead of opening a window.")] = None,  # noqa: UP045
 ) -> None:
     """Look at a map: an Open3D window where a display exists, else (or with --png) a picture."""
-    from aerrnav.mapping3d.export import MapFolderError, load_map_for_view
+    from aerrnav.mapping3d.export import load_map_for_view
     from aerrnav.mapping3d.view import BUILDING_CUTAWAY, has_display, view
 
-    try:
-        data = load_map_for_view(map_dir)
-    except MapFolderError as error:
-        _fail(str(error))
+    data = load_map_for_view(map_dir)
     target = png if png is not None or has_display() else map_dir / "view.png"
     written = view(**data, config=BUILDING_CUTAWAY, out_png=target)
     typer.echo(str(written) if written else "closed")
