@@ -6,52 +6,21 @@ import json
 import logging
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from itertools import groupby
 from pathlib import Path
-from typing import Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 from aerrnav.agent.config import RunConfig, save_config
-from aerrnav.agent.evaluation import Agent, EpisodeRun, run_episode
-from aerrnav.agent.oracle import OracleAgent
-from aerrnav.agent.records import StepRecord, write_records
+from aerrnav.agent.records import write_records
+from aerrnav.agent.scene_group import EpisodeOutput, SceneGroup
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.metrics import EpisodeResult, summarize
-from aerrnav.datasets.simulator import EmbeddedSim, UnreachableStartError
-
-SceneOrError: TypeAlias = EmbeddedSim | str  # a scene's simulator, or the reason its episodes cannot run
 
 log = logging.getLogger(__name__)
 
 RESULTS_FILE = "episodes.jsonl"
 RECORDS_DIR = "records"
-
-
-@runtime_checkable
-class RecordingAgent(Protocol):
-    """An agent that keeps its episode's step records (the AERR agent; the oracle keeps none)."""
-
-    records: list[StepRecord]
-
-
-def resolve_scene_path(scene_id: str, scenes_dir: Path | None) -> Path:
-    """An episode's scene file: `scene_id` itself if it exists, else under `scenes_dir`."""
-    direct = Path(scene_id)
-    if direct.exists():
-        return direct
-    if scenes_dir is not None:
-        for candidate in (scenes_dir / scene_id, scenes_dir / direct.name):
-            if candidate.exists():
-                return candidate
-    raise FileNotFoundError(f"scene {scene_id!r} not found (looked in {scenes_dir or 'the working directory'})")
-
-
-def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
-    if config.agent == "oracle":
-        return OracleAgent(sim.navgraph, config.sim.body, config.success_distance_m)
-    from aerrnav.agent.factory import make_aerr_agent
-
-    return make_aerr_agent(sim.scene, config.agent, config.noisy_detector, config.seed, overrides=config.aerr)
 
 
 def read_results(path: Path) -> list[EpisodeResult]:
@@ -95,63 +64,52 @@ def _json_line(result: EpisodeResult) -> str:
     return json.dumps(data)
 
 
-def _save_episode(out_dir: Path, run: EpisodeRun, agent: Agent, records: bool) -> None:
-    """An episode's step records (`records/<id>.jsonl`, for agents that keep them) and true trajectory."""
-    episode_id = run.result.episode_id
-    if records and isinstance(agent, RecordingAgent):
-        write_records(agent.records, out_dir / RECORDS_DIR / f"{episode_id}.jsonl")
-    (out_dir / "trajectories").mkdir(exist_ok=True)
-    np.save(out_dir / "trajectories" / f"{episode_id}.npy", run.trajectory_xyz)
+def _save_episode(out_dir: Path, output: EpisodeOutput) -> None:
+    """An episode's true trajectory (`trajectories/<id>.npy`) and step records (`records/<id>.jsonl`)."""
+    episode_id = output.result.episode_id
+    if output.records is not None:
+        write_records(output.records, out_dir / RECORDS_DIR / f"{episode_id}.jsonl")
+    if output.trajectory_xyz is not None:
+        (out_dir / "trajectories").mkdir(exist_ok=True)
+        np.save(out_dir / "trajectories" / f"{episode_id}.npy", output.trajectory_xyz)
 
 
-def _error_row(episode: Episode, reason: str, config: RunConfig) -> EpisodeResult:
-    return EpisodeResult.error_row(episode.episode_id, episode.scene_id, episode.object_category, reason,
-                                   episode.geodesic_distance_m, config.success_distance_m, episode.inter_floor)
+def scene_groups(episodes: list[Episode], scenes_dir: Path | None, config: RunConfig,
+                 records: bool) -> list[SceneGroup]:
+    """Episodes grouped by scene (scenes in id order, each scene's episodes in their given order)."""
+    ordered = sorted(episodes, key=lambda e: e.scene_id)
+    return [SceneGroup(scene_id, list(group), scenes_dir, config, records)
+            for scene_id, group in groupby(ordered, key=lambda e: e.scene_id)]
 
 
-def _open_scene(episode: Episode, scenes_dir: Path | None, config: RunConfig) -> SceneOrError:
-    """The simulator of the episode's scene, or why it cannot be had (logged)."""
-    from aerrnav.datasets.mesh_scene import load_scene
+def _outputs(groups: list[SceneGroup], workers: int, ray_address: str | None) -> Iterator[EpisodeOutput]:
+    """Every group's episode outputs, from the backend asked for (distribute.py), as they finish."""
+    from aerrnav.agent import distribute
 
-    try:
-        path = resolve_scene_path(episode.scene_id, scenes_dir)
-    except FileNotFoundError as err:
-        log.error("%s", err)
-        return "scene_missing"
-    try:
-        return EmbeddedSim(load_scene(path), config.sim, seed=config.seed)
-    except (ValueError, OSError) as err:  # SceneFileError and unreadable meshes are ValueErrors
-        log.error("%s: %s", path, err)
-        return "scene_unreadable"
-
-
-def _run_one(episode: Episode, sim: SceneOrError, config: RunConfig) -> tuple[EpisodeRun | None, Agent | None,
-                                                                            EpisodeResult]:
-    """One episode's run, agent and result; an error row when it cannot run (logged)."""
-    if isinstance(sim, str):
-        return None, None, _error_row(episode, sim, config)
-    try:
-        agent = make_agent(config, sim)
-        run = run_episode(sim, agent, episode, config.success_distance_m)
-    except UnreachableStartError as err:
-        log.error("%s", err)
-        return None, None, _error_row(episode, "unreachable_start", config)
-    except Exception:  # a batch never stops on one episode
-        log.exception("episode %s could not be run", episode.episode_id)
-        return None, None, _error_row(episode, "evaluation_exception", config)
-    return run, agent, run.result
+    if ray_address is not None:
+        finished = distribute.ray_outputs(groups, ray_address)
+    elif workers > 1 and len(groups) > 1:
+        finished = distribute.local_pool_outputs(groups, workers)
+    else:
+        for _, output in distribute.serial_outputs(groups):
+            yield output
+        return
+    for _, outputs in finished:
+        yield from outputs
 
 
 def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Path, config: RunConfig,
               limit: int | None = None, show_progress: bool = True, records: bool = False,
-              skip_errors: bool = False) -> dict[str, object]:
+              skip_errors: bool = False, workers: int = 1, ray_address: str | None = None) -> dict[str, object]:
     """Run every episode not yet in `out_dir/episodes.jsonl`; returns the summary of all results.
 
     Every episode ends as a row: its result, or an error row (`EpisodeResult.error`) when its
-    scene is missing or unreadable, its start unreachable or its run raised; error rows count
-    as failures unless `skip_errors` leaves them out of the summary (which then says how many).
-    records: write each episode's step records to `out_dir/records/<episode_id>.jsonl` as it
-    finishes (agents without records, the oracle, write none).
+    scene is missing or unreadable, its start unreachable, its run raised or its worker died;
+    error rows count as failures unless `skip_errors` leaves them out of the summary (which
+    then says how many). Scenes run one after another here, on `workers` local processes, or
+    as Ray tasks on the cluster at `ray_address` ("auto": the running one); the rows are the
+    same, in the order episodes finish. records: each episode's step records go to
+    `out_dir/records/<episode_id>.jsonl` (agents without records, the oracle, write none).
     """
     from tqdm import tqdm
 
@@ -163,24 +121,19 @@ def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Pat
     todo = [e for e in episodes if e.episode_id not in done]
     if limit is not None:
         todo = todo[: max(0, limit - len(done))]
-    todo.sort(key=lambda e: e.scene_id)
     results = list(done.values())
-    sims: dict[str, SceneOrError] = {}
-    bar = tqdm(todo, desc="episodes", unit="ep", disable=not show_progress)
+    bar = tqdm(total=len(todo), desc="episodes", unit="ep", disable=not show_progress)
     with results_path.open("a") as sink:
-        for episode in bar:
-            if episode.scene_id not in sims:
-                sims.clear()  # one scene in memory at a time
-                sims[episode.scene_id] = _open_scene(episode, scenes_dir, config)
-            run, agent, result = _run_one(episode, sims[episode.scene_id], config)
-            results.append(result)
-            if run is not None and agent is not None:
-                _save_episode(out_dir, run, agent, records)
-            sink.write(_json_line(result) + "\n")
+        for output in _outputs(scene_groups(todo, scenes_dir, config, records), workers, ray_address):
+            results.append(output.result)
+            _save_episode(out_dir, output)
+            sink.write(_json_line(output.result) + "\n")
             sink.flush()
             os.fsync(sink.fileno())
             summary = summarize(results)
+            bar.update()
             bar.set_postfix(SR=f"{summary['sr']:.3f}", SPL=f"{summary['spl']:.3f}")
+    bar.close()
     summary = summarize([r for r in results if r.error is None] if skip_errors else results)
     if skip_errors:
         summary["errors_skipped"] = sum(r.error is not None for r in results)

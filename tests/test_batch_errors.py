@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from aerrnav.agent import batch
+from aerrnav.agent import batch, scene_group
 from aerrnav.agent.batch import format_summary, read_results, run_batch
 from aerrnav.agent.config import RunConfig
 from aerrnav.datasets.episode_gen import EpisodeGenConfig, generate_episodes
@@ -60,7 +60,7 @@ def test_a_run_that_raises_is_an_error_row(world, tmp_path: Path, monkeypatch) -
     def broken(*args, **kwargs):
         raise RuntimeError("simulated failure")
 
-    monkeypatch.setattr(batch, "run_episode", broken)
+    monkeypatch.setattr(scene_group, "run_episode", broken)
     summary = run_batch(episodes[:1], scenes_dir, tmp_path, _config(), show_progress=False)
     assert summary["errors"] == {"evaluation_exception": 1} and summary["sr"] == 0.0
 

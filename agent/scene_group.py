@@ -1,0 +1,127 @@
+"""One scene's episodes, run in order on one simulator: the unit of work of a batch run.
+
+`run_scene_group` yields one `EpisodeOutput` per episode (its result, or an error row), so a
+serial run writes each as it finishes and a worker (a local process, a Ray task) returns
+them all: the results and files are the same either way, since every episode gets a fresh
+agent and the group keeps its episodes' order.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from aerrnav.agent.config import RunConfig
+from aerrnav.agent.evaluation import Agent, run_episode
+from aerrnav.agent.oracle import OracleAgent
+from aerrnav.agent.records import StepRecord
+from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.metrics import EpisodeResult
+from aerrnav.datasets.simulator import EmbeddedSim, UnreachableStartError
+from numpy.typing import NDArray
+
+log = logging.getLogger(__name__)
+
+
+@runtime_checkable
+class RecordingAgent(Protocol):
+    """An agent that keeps its episode's step records (the AERR agent; the oracle keeps none)."""
+
+    records: list[StepRecord]
+
+
+@dataclass
+class EpisodeOutput:
+    """What a batch keeps of one episode: the result row, and for episodes that ran the true
+    trajectory (N, 3) world m and, when asked for and the agent keeps them, its step records."""
+
+    result: EpisodeResult
+    trajectory_xyz: NDArray[np.float64] | None = None
+    records: list[StepRecord] | None = None
+
+
+@dataclass(frozen=True)
+class SceneGroup:
+    """Episodes of one scene, in the order they run, with what running them needs."""
+
+    scene_id: str
+    episodes: list[Episode]
+    scenes_dir: Path | None
+    config: RunConfig
+    keep_records: bool = False
+
+
+def resolve_scene_path(scene_id: str, scenes_dir: Path | None) -> Path:
+    """An episode's scene file: `scene_id` itself if it exists, else under `scenes_dir`."""
+    direct = Path(scene_id)
+    if direct.exists():
+        return direct
+    if scenes_dir is not None:
+        for candidate in (scenes_dir / scene_id, scenes_dir / direct.name):
+            if candidate.exists():
+                return candidate
+    raise FileNotFoundError(f"scene {scene_id!r} not found (looked in {scenes_dir or 'the working directory'})")
+
+
+def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
+    if config.agent == "oracle":
+        return OracleAgent(sim.navgraph, config.sim.body, config.success_distance_m)
+    from aerrnav.agent.factory import make_aerr_agent
+
+    return make_aerr_agent(sim.scene, config.agent, config.noisy_detector, config.seed, overrides=config.aerr)
+
+
+def error_row(episode: Episode, reason: str, config: RunConfig) -> EpisodeResult:
+    """The row of an episode that could not be run (a failure with `error` = `reason`)."""
+    return EpisodeResult.error_row(episode.episode_id, episode.scene_id, episode.object_category, reason,
+                                   episode.geodesic_distance_m, config.success_distance_m, episode.inter_floor)
+
+
+def open_scene(scene_id: str, scenes_dir: Path | None, config: RunConfig) -> EmbeddedSim | str:
+    """The simulator of a scene, or why it cannot be had (logged): scene_missing, scene_unreadable."""
+    from aerrnav.datasets.mesh_scene import load_scene
+
+    try:
+        path = resolve_scene_path(scene_id, scenes_dir)
+    except FileNotFoundError as err:
+        log.error("%s", err)
+        return "scene_missing"
+    try:
+        return EmbeddedSim(load_scene(path), config.sim, seed=config.seed)
+    except (ValueError, OSError) as err:  # SceneFileError and unreadable meshes are ValueErrors
+        log.error("%s: %s", path, err)
+        return "scene_unreadable"
+
+
+def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records: bool) -> EpisodeOutput:
+    """One episode on the scene's simulator; an error row when it cannot run (logged)."""
+    try:
+        agent = make_agent(config, sim)
+        run = run_episode(sim, agent, episode, config.success_distance_m)
+    except UnreachableStartError as err:
+        log.error("%s", err)
+        return EpisodeOutput(error_row(episode, "unreachable_start", config))
+    except Exception:  # a batch never stops on one episode
+        log.exception("episode %s could not be run", episode.episode_id)
+        return EpisodeOutput(error_row(episode, "evaluation_exception", config))
+    records = list(agent.records) if keep_records and isinstance(agent, RecordingAgent) else None
+    return EpisodeOutput(run.result, run.trajectory_xyz, records)
+
+
+def run_scene_group(group: SceneGroup) -> Iterator[EpisodeOutput]:
+    """The group's episodes one by one, each as it finishes."""
+    sim = open_scene(group.scene_id, group.scenes_dir, group.config)
+    for episode in group.episodes:
+        if isinstance(sim, str):
+            yield EpisodeOutput(error_row(episode, sim, group.config))
+        else:
+            yield run_one(episode, sim, group.config, group.keep_records)
+
+
+def run_scene_group_list(group: SceneGroup) -> list[EpisodeOutput]:
+    """`run_scene_group` as one list (what a worker process or Ray task returns)."""
+    return list(run_scene_group(group))
