@@ -301,6 +301,23 @@ def view_command(
     typer.echo(str(written) if written else "closed")
 
 
+@app.command("report")
+def report(
+    run_dirs: Annotated[list[Path], typer.Argument(help="Run folders written by `aerr-nav run` (one method each).")],
+    out: Annotated[Optional[Path], typer.Option(help="Report folder; default: <first run folder>/report.")] = None,  # noqa: UP045
+    distance_bins: Annotated[str, typer.Option(help="Lower edges of the start-distance bins (m), comma-separated.")] = "0,3,6,10,15",
+) -> None:
+    """Compare runs: SR/SPL/SoftSPL/DTS per method, per category, intra/inter-floor, by distance, failures; Markdown, CSV, JSON, PNGs."""
+    from aerrnav.agent.report import REPORT_DIR, build_report, load_runs, parse_distance_edges, write_report
+    from aerrnav.agent.report_markdown import method_table
+
+    edges_m = parse_distance_edges(distance_bins)
+    figures = build_report(load_runs(run_dirs), edges_m)
+    markdown_path = write_report(figures, out if out is not None else run_dirs[0] / REPORT_DIR)
+    typer.echo(method_table(figures))
+    typer.echo(str(markdown_path))
+
+
 @app.command("demo")
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/demo"),
