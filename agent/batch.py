@@ -33,7 +33,7 @@ def read_results(path: Path) -> list[EpisodeResult]:
             continue
         try:
             results.append(EpisodeResult.from_dict(json.loads(line)))
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
+        except (ValueError, KeyError, TypeError) as err:  # JSONDecodeError is a ValueError
             log.warning("%s:%d: unreadable result line skipped (%s)", path, number, err)
     return results
 

@@ -147,6 +147,8 @@ def run(
     success_distance: Annotated[Optional[float], typer.Option(help="Success distance (m).")] = None,  # noqa: UP045
     records: RecordsOpt = False,
     skip_errors: Annotated[bool, typer.Option(help="Leave error rows (episodes that could not run) out of the summary.")] = False,
+    workers: Annotated[int, typer.Option(min=1, help="Local worker processes (one scene at a time each).")] = 1,
+    ray: Annotated[Optional[str], typer.Option(help="Run scenes as tasks on a Ray cluster: auto (the running one) or its address.")] = None,  # noqa: UP045
     config: ConfigOpt = None,
 ) -> None:
     """Evaluate an agent on episodes; resumable (finished episodes are skipped); every episode ends as a row."""
@@ -156,7 +158,8 @@ def run(
 
     run_config = load_config(RunConfig, config, agent=agent, success_distance_m=success_distance)
     summary = run_batch(load_episode_set(episodes).episodes, scenes, out, run_config, limit=limit,
-                        show_progress=sys.stderr.isatty(), records=records, skip_errors=skip_errors)
+                        show_progress=sys.stderr.isatty(), records=records, skip_errors=skip_errors,
+                        workers=workers, ray_address=ray)
     typer.echo(format_summary(summary))
 
 
