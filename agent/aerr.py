@@ -59,6 +59,7 @@ class AerrAgent:
         self.target, self.step, self.mode, self.floor_id = "", 0, Mode.SPIN, None
         self.errors = 0
         self.records: list[StepRecord] = []
+        self.last_context: StepContext | None = None  # the last step's context (videos read it)
 
     def reset(self, episode: Episode) -> None:
         self.parts = self._build_parts(self.config, self.backends, self.body)
@@ -66,6 +67,7 @@ class AerrAgent:
         self.target, self.step, self.mode, self.floor_id = episode.object_category, 0, Mode.SPIN, None
         self.errors = 0
         self.records = []
+        self.last_context = None
         reset = getattr(self.backends.detector, "reset", None)
         if callable(reset):
             reset(detector_seed(episode.episode_id))
@@ -87,6 +89,7 @@ class AerrAgent:
         if self.step >= self.config.K_max - 1:
             action = Action.STOP
         self.parts.motion.note_action(action)
+        self.last_context = ctx
         self._record(ctx, action, error, t0)
         self.step += 1
         return action

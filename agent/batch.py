@@ -21,6 +21,7 @@ log = logging.getLogger(__name__)
 
 RESULTS_FILE = "episodes.jsonl"
 RECORDS_DIR = "records"
+VIDEOS_DIR = "videos"
 
 
 def read_results(path: Path) -> list[EpisodeResult]:
@@ -69,16 +70,19 @@ def _save_episode(out_dir: Path, output: EpisodeOutput) -> None:
     episode_id = output.result.episode_id
     if output.records is not None:
         write_records(output.records, out_dir / RECORDS_DIR / f"{episode_id}.jsonl")
+    if output.video_mp4 is not None:
+        (out_dir / VIDEOS_DIR).mkdir(exist_ok=True)
+        (out_dir / VIDEOS_DIR / f"{episode_id}.mp4").write_bytes(output.video_mp4)
     if output.trajectory_xyz is not None:
         (out_dir / "trajectories").mkdir(exist_ok=True)
         np.save(out_dir / "trajectories" / f"{episode_id}.npy", output.trajectory_xyz)
 
 
 def scene_groups(episodes: list[Episode], scenes_dir: Path | None, config: RunConfig,
-                 records: bool) -> list[SceneGroup]:
+                 records: bool, video_ids: frozenset[str] = frozenset()) -> list[SceneGroup]:
     """Episodes grouped by scene (scenes in id order, each scene's episodes in their given order)."""
     ordered = sorted(episodes, key=lambda e: e.scene_id)
-    return [SceneGroup(scene_id, list(group), scenes_dir, config, records)
+    return [SceneGroup(scene_id, list(group), scenes_dir, config, records, video_ids)
             for scene_id, group in groupby(ordered, key=lambda e: e.scene_id)]
 
 
@@ -100,7 +104,8 @@ def _outputs(groups: list[SceneGroup], workers: int, ray_address: str | None) ->
 
 def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Path, config: RunConfig,
               limit: int | None = None, show_progress: bool = True, records: bool = False,
-              skip_errors: bool = False, workers: int = 1, ray_address: str | None = None) -> dict[str, object]:
+              skip_errors: bool = False, workers: int = 1, ray_address: str | None = None,
+              videos: int = 0) -> dict[str, object]:
     """Run every episode not yet in `out_dir/episodes.jsonl`; returns the summary of all results.
 
     Every episode ends as a row: its result, or an error row (`EpisodeResult.error`) when its
@@ -110,6 +115,7 @@ def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Pat
     as Ray tasks on the cluster at `ray_address` ("auto": the running one); the rows are the
     same, in the order episodes finish. records: each episode's step records go to
     `out_dir/records/<episode_id>.jsonl` (agents without records, the oracle, write none).
+    videos: the first this many episodes to run are filmed to `out_dir/videos/<episode_id>.mp4`.
     """
     from tqdm import tqdm
 
@@ -122,9 +128,11 @@ def run_batch(episodes: Iterable[Episode], scenes_dir: Path | None, out_dir: Pat
     if limit is not None:
         todo = todo[: max(0, limit - len(done))]
     results = list(done.values())
+    video_ids = frozenset(e.episode_id for e in todo[:videos])
+    groups = scene_groups(todo, scenes_dir, config, records, video_ids)
     bar = tqdm(total=len(todo), desc="episodes", unit="ep", disable=not show_progress)
     with results_path.open("a") as sink:
-        for output in _outputs(scene_groups(todo, scenes_dir, config, records), workers, ray_address):
+        for output in _outputs(groups, workers, ray_address):
             results.append(output.result)
             _save_episode(out_dir, output)
             sink.write(_json_line(output.result) + "\n")

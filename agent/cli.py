@@ -149,6 +149,7 @@ def run(
     skip_errors: Annotated[bool, typer.Option(help="Leave error rows (episodes that could not run) out of the summary.")] = False,
     workers: Annotated[int, typer.Option(min=1, help="Local worker processes (one scene at a time each).")] = 1,
     ray: Annotated[Optional[str], typer.Option(help="Run scenes as tasks on a Ray cluster: auto (the running one) or its address.")] = None,  # noqa: UP045
+    video: Annotated[int, typer.Option(min=0, help="Film the first N episodes run to videos/<id>.mp4.")] = 0,
     config: ConfigOpt = None,
 ) -> None:
     """Evaluate an agent on episodes; resumable (finished episodes are skipped); every episode ends as a row."""
@@ -159,7 +160,7 @@ def run(
     run_config = load_config(RunConfig, config, agent=agent, success_distance_m=success_distance)
     summary = run_batch(load_episode_set(episodes).episodes, scenes, out, run_config, limit=limit,
                         show_progress=sys.stderr.isatty(), records=records, skip_errors=skip_errors,
-                        workers=workers, ray_address=ray)
+                        workers=workers, ray_address=ray, videos=video)
     typer.echo(format_summary(summary))
 
 
@@ -325,11 +326,11 @@ def report(
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/demo"),
     seed: Annotated[int, typer.Option(help="House and episode seed.")] = 0,
-    episodes_count: Annotated[int, typer.Option("--episodes", help="Episodes to run.")] = 8,
+    episodes_count: Annotated[int, typer.Option("--episodes", min=1, help="Episodes to run.")] = 6,
+    video: Annotated[int, typer.Option(min=0, help="Episodes of the AERR agent to film.")] = 1,
 ) -> None:
-    """Generate a 2-floor house and episodes, run the oracle, write results and pictures."""
+    """A 2-floor house and its episodes; the AERR agent and the nearest-frontier baseline; results, video, report."""
     from aerrnav.agent.demo import run_demo
 
-    summary_text = run_demo(out, seed, episodes_count)
-    typer.echo(summary_text)
-    typer.echo(f"results and pictures in {out.resolve()}")
+    typer.echo(run_demo(out, seed, episodes_count, video))
+    typer.echo(f"results, video, report and pictures in {out.resolve()}")

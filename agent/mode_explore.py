@@ -268,6 +268,7 @@ class ExploreMode:
         er = exploration_reward_from(c.objective, n_union, n_explored, len(frontiers), s.frontiers_seen, ctx.step)
         info = travel_discounted_information(gains.raw, d, c.objective)
         J = score_frontiers(V, info, c.objective, er)
+        ctx.scored_frontiers = [(f.xy_m, float(j)) for f, j in zip(frontiers, J, strict=True)]
         alpha, beta = alpha_beta(er, c.objective)
         terms = {"alpha": alpha, "beta": beta, "ER": er, "U_share": n_union / max(1, n_union + n_explored)}
         if c.use_reasoner and s.goal is not None and self.slow.holding():

@@ -9,6 +9,7 @@ agent and the group keeps its episodes' order.
 from __future__ import annotations
 
 import logging
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +17,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 from aerrnav.agent.config import RunConfig
-from aerrnav.agent.evaluation import Agent, run_episode
+from aerrnav.agent.evaluation import Agent, EpisodeRun, run_episode
 from aerrnav.agent.oracle import OracleAgent
 from aerrnav.agent.records import StepRecord
 from aerrnav.datasets.episode import Episode
@@ -42,6 +43,7 @@ class EpisodeOutput:
     result: EpisodeResult
     trajectory_xyz: NDArray[np.float64] | None = None
     records: list[StepRecord] | None = None
+    video_mp4: bytes | None = None  # the episode's MP4, when one was asked for
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,7 @@ class SceneGroup:
     scenes_dir: Path | None
     config: RunConfig
     keep_records: bool = False
+    video_ids: frozenset[str] = frozenset()  # episodes to film (VideoRecorder)
 
 
 def resolve_scene_path(scene_id: str, scenes_dir: Path | None) -> Path:
@@ -97,11 +100,17 @@ def open_scene(scene_id: str, scenes_dir: Path | None, config: RunConfig) -> Emb
         return "scene_unreadable"
 
 
-def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records: bool) -> EpisodeOutput:
-    """One episode on the scene's simulator; an error row when it cannot run (logged)."""
+def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records: bool,
+            video: bool = False) -> EpisodeOutput:
+    """One episode on the scene's simulator (filmed with `video`); an error row when it cannot run
+    (logged)."""
     try:
         agent = make_agent(config, sim)
-        run = run_episode(sim, agent, episode, config.success_distance_m)
+        if not video:
+            run = run_episode(sim, agent, episode, config.success_distance_m)
+            mp4 = None
+        else:
+            run, mp4 = _filmed(sim, agent, episode, config)
     except UnreachableStartError as err:
         log.error("%s", err)
         return EpisodeOutput(error_row(episode, "unreachable_start", config))
@@ -109,7 +118,21 @@ def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records:
         log.exception("episode %s could not be run", episode.episode_id)
         return EpisodeOutput(error_row(episode, "evaluation_exception", config))
     records = list(agent.records) if keep_records and isinstance(agent, RecordingAgent) else None
-    return EpisodeOutput(run.result, run.trajectory_xyz, records)
+    return EpisodeOutput(run.result, run.trajectory_xyz, records, mp4)
+
+
+def _filmed(sim: EmbeddedSim, agent: Agent, episode: Episode, config: RunConfig) -> tuple[EpisodeRun, bytes]:
+    """The episode run through a `VideoRecorder`, and its MP4's bytes (the batch writes the file,
+    so a worker on another machine needs no shared disk)."""
+    from aerrnav.agent.video import VideoRecorder
+
+    with tempfile.TemporaryDirectory(prefix="aerr_video_") as tmp:
+        recorder = VideoRecorder(agent, Path(tmp) / "episode.mp4")
+        try:
+            run = run_episode(sim, recorder, episode, config.success_distance_m)
+        finally:
+            recorder.close()
+        return run, recorder.path.read_bytes()
 
 
 def run_scene_group(group: SceneGroup) -> Iterator[EpisodeOutput]:
@@ -119,7 +142,7 @@ def run_scene_group(group: SceneGroup) -> Iterator[EpisodeOutput]:
         if isinstance(sim, str):
             yield EpisodeOutput(error_row(episode, sim, group.config))
         else:
-            yield run_one(episode, sim, group.config, group.keep_records)
+            yield run_one(episode, sim, group.config, group.keep_records, episode.episode_id in group.video_ids)
 
 
 def run_scene_group_list(group: SceneGroup) -> list[EpisodeOutput]:

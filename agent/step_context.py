@@ -34,6 +34,7 @@ class StepContext:
     J_terms: dict[str, float] = field(default_factory=dict)
     reasoner: str = ""
     visit: str = ""  # REMINISCE: the kind of place walked to (its position is `frontier_xy`)
+    scored_frontiers: list[tuple[tuple[float, float], float]] = field(default_factory=list)  # (xy m, J) when scored
 
     @property
     def foot_z_m(self) -> float:

@@ -113,7 +113,7 @@ class Mapper:
         self.trajectory_T_world_cam.append(T)
         if not frame.usable:
             self.frames_skipped += 1
-            log.warning("frame %d: %d valid depth pixels (< %d), skipped", index, frame.n_valid, c.min_valid_px)
+            log.debug("frame %d: %d valid depth pixels (< %d), skipped", index, frame.n_valid, c.min_valid_px)
             return MapUpdate(index, False, self.floor_id)
         if self.tsdf is not None:
             self.tsdf.integrate(frame.depth_m, np.asarray(K, float), T, rgb)
