@@ -148,7 +148,7 @@ def run(
     records: RecordsOpt = False,
     skip_errors: Annotated[bool, typer.Option(help="Leave error rows (episodes that could not run) out of the summary.")] = False,
     workers: Annotated[int, typer.Option(min=1, help="Local worker processes (one scene at a time each).")] = 1,
-    ray: Annotated[Optional[str], typer.Option(help="Run scenes as tasks on a Ray cluster: auto (the running one) or its address.")] = None,  # noqa: UP045
+    ray: Annotated[Optional[str], typer.Option(help="Run scenes as Ray tasks: auto (the running cluster), HOST:PORT, or local (start one here).")] = None,  # noqa: UP045
     video: Annotated[int, typer.Option(min=0, help="Film the first N episodes run to videos/<id>.mp4.")] = 0,
     config: ConfigOpt = None,
 ) -> None:

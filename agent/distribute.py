@@ -62,8 +62,9 @@ def local_pool_outputs(groups: list[SceneGroup], workers: int) -> Iterator[Group
 
 
 def ray_outputs(groups: list[SceneGroup], address: str) -> Iterator[GroupOutputs]:
-    """Groups as Ray tasks (one CPU each) on the cluster at `address` ("auto": the running one),
-    as each finishes. The scene folder must be readable at the same path on every node."""
+    """Groups as Ray tasks (one CPU each) on the cluster at `address` ("auto": the running one;
+    "local": a Ray instance started here on this machine's cores), as each finishes. The scene
+    folder must be readable at the same path on every node."""
     try:
         import ray
     except ImportError as error:
@@ -71,7 +72,7 @@ def ray_outputs(groups: list[SceneGroup], address: str) -> Iterator[GroupOutputs
     started = not ray.is_initialized()
     if started:
         env = {"env_vars": dict.fromkeys(THREAD_VARIABLES, "1")}
-        ray.init(address=address, runtime_env=env, include_dashboard=False, log_to_driver=False,
+        ray.init(address=None if address == "local" else address, runtime_env=env, include_dashboard=False, log_to_driver=False,
                  logging_level=logging.WARNING)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_scene_group_list)

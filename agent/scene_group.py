@@ -98,6 +98,9 @@ def open_scene(scene_id: str, scenes_dir: Path | None, config: RunConfig) -> Emb
     except (ValueError, OSError) as err:  # SceneFileError and unreadable meshes are ValueErrors
         log.error("%s: %s", path, err)
         return "scene_unreadable"
+    except Exception:  # whatever else a broken file makes a loader raise: the batch goes on
+        log.exception("%s: the scene could not be loaded", path)
+        return "scene_unreadable"
 
 
 def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records: bool,

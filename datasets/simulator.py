@@ -91,6 +91,9 @@ class EmbeddedSim:
     # -- Env protocol -------------------------------------------------------------------
     def reset(self, episode: Episode) -> Observation:
         start = np.array(episode.start_xyz_world, dtype=float)
+        if start.shape != (3,) or not np.isfinite(start).all():
+            raise UnreachableStartError(f"episode {episode.episode_id}: start_position {tuple(start.tolist())} "
+                                        "is not a finite (x, y, z) point")
         node = self.navgraph.locate(start)
         if node >= 0:  # keep the start's xy, stand on its cell's surface
             xyz = np.array([start[0], start[1], self.navgraph.node_xyz[node, 2]])

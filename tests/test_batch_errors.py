@@ -38,20 +38,22 @@ def test_every_episode_ends_as_a_row(world, tmp_path: Path) -> None:
     good, far = episodes[:2]
     missing = dataclasses.replace(good, episode_id="missing", scene_id="nowhere.ply")
     outside = dataclasses.replace(far, episode_id="outside", start_xyz_world=(500.0, 500.0, 0.0))
-    summary = run_batch([good, missing, outside], scenes_dir, tmp_path, _config(), show_progress=False)
+    nan_start = dataclasses.replace(far, episode_id="nan_start", start_xyz_world=(float("nan"), 0.0, 0.0))
+    summary = run_batch([good, missing, outside, nan_start], scenes_dir, tmp_path, _config(), show_progress=False)
     rows = {r.episode_id: r for r in read_results(tmp_path / batch.RESULTS_FILE)}
-    assert set(rows) == {good.episode_id, "missing", "outside"}
+    assert set(rows) == {good.episode_id, "missing", "outside", "nan_start"}
     assert rows["missing"].error == "scene_missing" and rows["outside"].error == "unreachable_start"
+    assert rows["nan_start"].error == "unreachable_start"
     assert rows[good.episode_id].error is None
-    assert summary["episodes"] == 3 and summary["errors"] == {"scene_missing": 1, "unreachable_start": 1}
-    assert summary["sr"] == pytest.approx(float(rows[good.episode_id].success) / 3)
+    assert summary["episodes"] == 4 and summary["errors"] == {"scene_missing": 1, "unreachable_start": 2}
+    assert summary["sr"] == pytest.approx(float(rows[good.episode_id].success) / 4)
     assert "error rows" in format_summary(summary)
-    again = run_batch([good, missing, outside], scenes_dir, tmp_path, _config(), show_progress=False)
-    assert again["episodes"] == 3  # resumed: error rows are finished rows, none duplicated
-    assert len((tmp_path / batch.RESULTS_FILE).read_text().splitlines()) == 3
-    skipped = run_batch([good, missing, outside], scenes_dir, tmp_path, _config(), show_progress=False,
+    again = run_batch([good, missing, outside, nan_start], scenes_dir, tmp_path, _config(), show_progress=False)
+    assert again["episodes"] == 4  # resumed: error rows are finished rows, none duplicated
+    assert len((tmp_path / batch.RESULTS_FILE).read_text().splitlines()) == 4
+    skipped = run_batch([good, missing, outside, nan_start], scenes_dir, tmp_path, _config(), show_progress=False,
                         skip_errors=True)
-    assert skipped["episodes"] == 1 and skipped["errors_skipped"] == 2
+    assert skipped["episodes"] == 1 and skipped["errors_skipped"] == 3
 
 
 def test_a_run_that_raises_is_an_error_row(world, tmp_path: Path, monkeypatch) -> None:
@@ -82,3 +84,13 @@ def test_a_torn_last_line_is_dropped_before_appending(world, tmp_path: Path) -> 
     assert len(lines) == 2 and all(json.loads(line) for line in lines)
     assert summary["episodes"] == 2 and first["episodes"] == 1
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 2
+
+
+def test_a_corrupt_scene_file_is_an_error_row(world, tmp_path: Path) -> None:
+    _, _, episodes = world
+    corrupt = tmp_path / "scenes" / "corrupt.ply"
+    corrupt.parent.mkdir()
+    corrupt.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\n")  # cut short
+    broken = [dataclasses.replace(e, scene_id=corrupt.name) for e in episodes]
+    summary = run_batch(broken, corrupt.parent, tmp_path / "run", _config(), show_progress=False)
+    assert summary["episodes"] == len(episodes) and summary["errors"] == {"scene_unreadable": len(episodes)}
