@@ -6,9 +6,10 @@ name the file and field), with exit code 2; `--verbose` adds the traceback."""
 from __future__ import annotations
 
 import logging
+import math
 import sys
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any, NoReturn, Optional
 
 import typer
 from typer.core import TyperGroup
@@ -60,23 +61,35 @@ def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug l
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
 
 
 def _floor_range(text: str) -> tuple[int, int]:
     """`--floors` as N or MIN-MAX."""
-    lo, _, hi = text.partition("-")
-    if not (lo.isdigit() and (hi.isdigit() or not hi)) or int(hi or lo) < int(lo) or int(lo) < 1:
+    lo, dash, hi = text.partition("-")
+    if not (lo.isdigit() and (hi.isdigit() or not dash)) or int(hi or lo) < int(lo) or int(lo) < 1:
         _fail(f"--floors: expected N or MIN-MAX (1 or more floors), got {text!r}")
     return int(lo), int(hi or lo)
+
+
+def _finite(**options: float) -> None:
+    """Fail on a NaN or infinite option value (click's float ranges let NaN through)."""
+    for name, value in options.items():
+        if not math.isfinite(value):
+            _fail(f"--{name.replace('_', '-')}: expected a finite number, got {value}")
+
+
+def _scenes_folder(scenes: Path) -> None:
+    if not scenes.is_dir():
+        _fail(f"{scenes}: no such scenes folder")
 
 
 @scenes_app.command("generate")
 def scenes_generate(
     out: Annotated[Path, typer.Option(help="Output folder for scene bundles (.ply + .json).")],
-    count: Annotated[int, typer.Option(help="Number of houses.")] = 1,
+    count: Annotated[int, typer.Option(min=1, help="Number of houses.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the first house; house i uses seed + i.")] = 0,
     floors: Annotated[Optional[str], typer.Option(help="Floors as N or MIN-MAX (default 1-3).")] = None,  # noqa: UP045
     config: ConfigOpt = None,
@@ -86,7 +99,7 @@ def scenes_generate(
     from aerrnav.datasets.houses import generate_house
     from aerrnav.datasets.scene import save_scene
 
-    overrides = {"house": {"n_floors": _floor_range(floors)}} if floors else {}
+    overrides = {"house": {"n_floors": _floor_range(floors)}} if floors is not None else {}
     world = load_config(WorldConfig, config, **overrides)
     save_config(world, out / "world_config.yaml")
     for i in range(count):
@@ -142,8 +155,8 @@ def run(
     episodes: Annotated[Path, typer.Option(help="Split file of episodes.")],
     out: Annotated[Path, typer.Option(help="Results folder (episodes.jsonl, summary.json, config.yaml).")],
     scenes: Annotated[Optional[Path], typer.Option(help="Folder the episodes' scene ids are relative to.")] = None,  # noqa: UP045
-    agent: Annotated[str, typer.Option(help="Agent to run.")] = "oracle",
-    limit: Annotated[Optional[int], typer.Option(help="Run at most this many episodes.")] = None,  # noqa: UP045
+    agent: Annotated[Optional[str], typer.Option(help="Agent to run (default: the config's, else oracle).")] = None,  # noqa: UP045
+    limit: Annotated[Optional[int], typer.Option(min=0, help="Run at most this many episodes.")] = None,  # noqa: UP045
     success_distance: Annotated[Optional[float], typer.Option(help="Success distance (m).")] = None,  # noqa: UP045
     records: RecordsOpt = False,
     skip_errors: Annotated[bool, typer.Option(help="Leave error rows (episodes that could not run) out of the summary.")] = False,
@@ -158,7 +171,10 @@ def run(
     from aerrnav.datasets.habitat_io import load_episode_set
 
     run_config = load_config(RunConfig, config, agent=agent, success_distance_m=success_distance)
-    summary = run_batch(load_episode_set(episodes).episodes, scenes, out, run_config, limit=limit,
+    split = load_episode_set(episodes)
+    if scenes is not None and ray is None:  # a Ray cluster's nodes may see folders this machine does not
+        _scenes_folder(scenes)
+    summary = run_batch(split.episodes, scenes, out, run_config, limit=limit,
                         show_progress=sys.stderr.isatty(), records=records, skip_errors=skip_errors,
                         workers=workers, ray_address=ray, videos=video)
     typer.echo(format_summary(summary))
@@ -170,7 +186,7 @@ def ablate(
     scenes: Annotated[Path, typer.Option(help="Folder the episodes' scene ids are relative to.")],
     out: Annotated[Path, typer.Option(help="Results folder: one run folder per preset, ablation.md, ablation.json.")],
     presets: Annotated[str, typer.Option(help="Comma-separated AERR presets (agent/aerr_config.py).")] = "aerr,exp,exp_rec,exp_rem",
-    limit: Annotated[Optional[int], typer.Option(help="Run at most this many episodes per preset.")] = None,  # noqa: UP045
+    limit: Annotated[Optional[int], typer.Option(min=0, help="Run at most this many episodes per preset.")] = None,  # noqa: UP045
     success_distance: Annotated[Optional[float], typer.Option(help="Success distance (m).")] = None,  # noqa: UP045
     noisy_detector: Annotated[bool, typer.Option(help="The embedded detector with its noise model.")] = False,
     records: RecordsOpt = False,
@@ -185,6 +201,7 @@ def ablate(
     names = parse_presets(presets, PRESETS)
     base = load_config(RunConfig, config, success_distance_m=success_distance, noisy_detector=noisy_detector or None)
     split = load_episode_set(episodes)
+    _scenes_folder(scenes)
     summaries = run_ablation(split.episodes, scenes, out, names, base, limit=limit, records=records,
                              show_progress=sys.stderr.isatty())
     typer.echo(write_ablation(ablation_rows(summaries), base.success_distance_m, out), nl=False)
@@ -210,6 +227,7 @@ def render(
     from aerrnav.datasets.mesh_scene import load_scene
     from aerrnav.datasets.simulator import EmbeddedSim
 
+    _finite(x=x, y=y, z=z, yaw_deg=yaw_deg, pitch_deg=pitch_deg)
     sim = EmbeddedSim(load_scene(scene), load_config(RunConfig, config).sim)
     observation = sim.render_pose(Pose((x, y, z), math.radians(yaw_deg), math.radians(pitch_deg)))
     for path in save_observation(observation, out, "view"):
@@ -233,9 +251,14 @@ def topdown(
     trajectory = None
     if results is not None and episode is not None:
         path = results / "trajectories" / f"{episode}.npy"
-        if not path.exists():
+        if not path.is_file():
             _fail(f"{path}: no trajectory saved for episode {episode}")
-        trajectory = np.load(path)
+        try:
+            trajectory = np.load(path)
+        except (OSError, ValueError, EOFError) as error:  # not an .npy file, or a pickled one
+            _fail(f"{path}: unreadable trajectory: {error}")
+        if trajectory.ndim != 2 or trajectory.shape[1] != 3 or not np.isfinite(trajectory).all():
+            _fail(f"{path}: expected N x 3 finite world positions (m), got shape {trajectory.shape}")
     save_png(out, render_topdown(loaded, build_navgraph(loaded), trajectory_xyz=trajectory))
     typer.echo(str(out))
 
@@ -246,9 +269,9 @@ def record(
     scene: Annotated[Optional[Path], typer.Option(help="Scene mesh; default: a generated house.")] = None,  # noqa: UP045
     seed: Annotated[int, typer.Option(help="House seed (generated houses) and survey seed.")] = 0,
     floors: Annotated[str, typer.Option(help="Floors of a generated house, N or MIN-MAX.")] = "2",
-    steps: Annotated[int, typer.Option(help="Step budget of the survey.")] = 1500,
-    width: Annotated[int, typer.Option(help="Image width (px).")] = 640,
-    height: Annotated[int, typer.Option(help="Image height (px).")] = 480,
+    steps: Annotated[int, typer.Option(min=1, help="Step budget of the survey.")] = 1500,
+    width: Annotated[int, typer.Option(min=1, help="Image width (px).")] = 640,
+    height: Annotated[int, typer.Option(min=1, help="Image height (px).")] = 480,
 ) -> None:
     """Record a whole-house survey (every room, up and down every staircase) from the simulator."""
     from aerrnav.agent.record import record_sequence
@@ -271,7 +294,7 @@ def map_command(
     sequence: Annotated[Path, typer.Argument(help="Sequence folder (rgb.txt, depth.txt, optional groundtruth.txt).")],
     out: Annotated[Path, typer.Option(help="Output folder for the map products.")] = Path("out/map"),
     odometry: Annotated[bool, typer.Option(help="Estimate poses with kiss-icp even where ground truth exists.")] = False,
-    limit: Annotated[Optional[int], typer.Option(help="Map only the first N frames.")] = None,  # noqa: UP045
+    limit: Annotated[Optional[int], typer.Option(min=1, help="Map only the first N frames.")] = None,  # noqa: UP045
     config: ConfigOpt = None,
 ) -> None:
     """Map an RGB-D sequence: TSDF mesh and cloud, floors, stairs, doors, per-floor layers, trajectory."""

@@ -76,6 +76,8 @@ def load_config(cls: type[ConfigT], path: str | Path | None = None, **overrides:
             loaded = yaml.safe_load(Path(path).read_text()) or {}
         except FileNotFoundError as err:
             raise ConfigError(f"{path}: config file not found") from err
+        except UnicodeDecodeError as err:
+            raise ConfigError(f"{path}: not a text file: {err}") from err
         except yaml.YAMLError as err:
             raise ConfigError(f"{path}: not valid YAML: {err}") from err
         if not isinstance(loaded, dict):

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from aerrnav.datasets.env import Pose
 from aerrnav.datasets.scene import Scene
-from aerrnav.datasets.sequences import SequenceWriter
+from aerrnav.datasets.sequences import SequenceWriter, check_sequence_folder
 from aerrnav.datasets.simulator import SimConfig
 from aerrnav.datasets.survey import SurveyConfig, start_survey
 from aerrnav.mapping3d.frames import T_world_cam_from_pose
@@ -57,6 +57,7 @@ def record_sequence(scene: Scene, out_dir: str | Path, sim_config: SimConfig | N
     folder that already holds a sequence is not overwritten (FileExistsError).
     """
     out = Path(out_dir)
+    check_sequence_folder(out)
     survey_config = survey_config or SurveyConfig()
     session = start_survey(scene, sim_config, survey_config, seed)
     sim_config = session.sim.config

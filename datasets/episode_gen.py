@@ -18,7 +18,7 @@ from aerrnav.datasets.episode import Episode, ObjectGoal, ViewPoint
 from aerrnav.datasets.furniture import HM3D_CATEGORIES
 from aerrnav.datasets.simulator import EmbeddedSim
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,12 @@ class EpisodeGenConfig(BaseModel):
     view_point_spacing_m: float = Field(0.1, gt=0, description="Grid spacing of the stored view points (m).")
     visibility_samples: int = Field(12, gt=0, description="Sample points on an object for the visibility rays.")
     start_floor_tolerance_m: float = Field(0.05, ge=0, description="Starts lie this close to a floor level (m).")
+
+    @model_validator(mode="after")
+    def _geodesic_range_is_ordered(self) -> EpisodeGenConfig:
+        if self.min_geodesic_m > self.max_geodesic_m:
+            raise ValueError(f"min_geodesic_m {self.min_geodesic_m} > max_geodesic_m {self.max_geodesic_m}")
+        return self
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import gzip
 import json
 import logging
+import math
 import os
 import tempfile
 import zlib
@@ -107,6 +108,8 @@ def _vec(obj: dict[str, Any], key: str, field: str, n: int) -> list[float]:
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     ):
         raise _FieldError(_sub(field, key), f"expected {n} numbers, got {json.dumps(value)[:60]}")
+    if not all(math.isfinite(v) for v in value):
+        raise _FieldError(_sub(field, key), f"not finite: {json.dumps(value)[:60]}")
     return [float(v) for v in value]
 
 

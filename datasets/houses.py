@@ -22,6 +22,7 @@ import itertools
 import logging
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from aerrnav.datasets.furniture_placement import furnish_room
@@ -29,7 +30,7 @@ from aerrnav.datasets.meshes import Box, MeshBuilder, Part
 from aerrnav.datasets.scene import Door, Floor, InstanceInfo, Room, Scene, Staircase
 from aerrnav.datasets.stairs_geometry import StairLayout, StairSpec, layout_stairs
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 log = logging.getLogger(__name__)
 
@@ -54,13 +55,25 @@ class HouseConfig(BaseModel):
     riser_m: tuple[float, float] = Field((0.15, 0.20), description="Stair riser range (m).")
     tread_m: tuple[float, float] = Field((0.25, 0.32), description="Stair tread range (m).")
     stair_width_m: tuple[float, float] = Field((0.9, 1.2), description="Stair flight width range (m).")
-    stair_kinds: tuple[str, ...] = Field(("straight", "L", "U"), description="Staircase kinds to draw from.")
+    stair_kinds: tuple[Literal["straight", "L", "U"], ...] = Field(
+        ("straight", "L", "U"), min_length=1, description="Staircase kinds to draw from."
+    )
     stairs_behind_door_p: float = Field(0.5, ge=0, le=1, description="Chance a stair bay opens through a door.")
     corridor_width_m: tuple[float, float] = Field((1.3, 1.7), description="Corridor width range (m).")
     room_width_m: tuple[float, float] = Field((2.6, 4.6), description="Target room width range along the corridor (m).")
     door_width_m: tuple[float, float] = Field((0.85, 1.0), description="Door clear width range (m).")
     door_height_m: tuple[float, float] = Field((2.0, 2.1), description="Door clear height range (m).")
     connecting_door_p: float = Field(0.3, ge=0, le=1, description="Chance of a door between neighbouring rooms.")
+
+    @model_validator(mode="after")
+    def _ranges_are_positive_and_ordered(self) -> HouseConfig:
+        """Every (low, high) range: 0 < low <= high (a house has at least one storey)."""
+        for name, info in type(self).model_fields.items():
+            if info.annotation in (tuple[int, int], tuple[float, float]):
+                low, high = getattr(self, name)
+                if not 0 < low <= high:
+                    raise ValueError(f"{name}: expected 0 < low <= high, got ({low}, {high})")
+        return self
 
 
 @dataclass

@@ -25,7 +25,9 @@ Which Open3D reader (Open3D 0.20, checked by tests/test_scene_io.py):
   material and per-triangle material ids, which multi-texture scans such as HM3D need.
 - anything else (OBJ, OFF, STL, ...): the tensor reader (`open3d.t.io`), because the
   legacy assimp path silently drops faces with more than 3 corners (OBJ quads) and the
-  tensor reader triangulates them. It keeps only one material (texture).
+  tensor reader triangulates them. It keeps only one material (texture). It crashes the
+  interpreter (segfault) on an OBJ file without a vertex (random bytes, a comment-only
+  file), so an OBJ file needs a `v x y z` and an `f` line before it is handed over.
 
 Colours: vertex colours if the file has them; otherwise one colour per triangle sampled
 from its material's texture at the triangle's UV centroid (nearest texel, repeat wrap),
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import logging
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -143,6 +146,11 @@ def read_raw_mesh(path: Path) -> RawMesh:
     files, so any mesh without triangles is reported as a `SceneFileError`.
     """
     reader = _read_legacy if path.suffix.lower() in _LEGACY_READER_SUFFIXES else _read_tensor
+    if path.suffix.lower() == ".obj":
+        with path.open("rb") as lines:
+            problem = obj_problem(lines)
+        if problem:
+            raise SceneFileError(f"{path}: not an OBJ mesh: {problem}")
     try:
         raw = reader(path)
     except (RuntimeError, IndexError, ValueError, OSError) as err:  # C++ exceptions (e.g. a bad OBJ)
@@ -157,6 +165,28 @@ def read_raw_mesh(path: Path) -> RawMesh:
     if not np.isfinite(raw.vertices).all():
         raise SceneFileError(f"{path}: vertices contain NaN or infinite coordinates")
     return raw
+
+
+def obj_problem(lines: Iterable[bytes]) -> str | None:
+    """Why an OBJ file's lines hold no mesh: None once a vertex (`v x y z`, numbers) and a face
+    (`f ...`) line are seen. Bytes, not text: OBJ files need not be UTF-8."""
+    vertex = face = False
+    for line in lines:
+        tokens = line.split()
+        if tokens[:1] == [b"v"] and len(tokens) >= 4:
+            vertex = vertex or all(_is_number(t) for t in tokens[1:4])
+        face = face or tokens[:1] == [b"f"]
+        if vertex and face:
+            return None
+    return "no face ('f') line" if vertex else "no vertex ('v x y z') line"
+
+
+def _is_number(token: bytes) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
 
 
 def _read_legacy(path: Path) -> RawMesh:

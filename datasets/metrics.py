@@ -121,7 +121,9 @@ class EpisodeResult:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EpisodeResult:
-        """Inverse of to_dict; unknown keys are ignored, missing ones raise ValueError."""
+        """Inverse of to_dict; unknown keys are ignored, missing ones (or no mapping) raise ValueError."""
+        if not isinstance(data, dict):
+            raise ValueError(f"EpisodeResult: expected a JSON object, got {type(data).__name__}")
         fields = {f.name: f for f in dataclasses.fields(cls)}
         required = {n for n, f in fields.items() if f.default is dataclasses.MISSING}
         missing = sorted(required - data.keys())

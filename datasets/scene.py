@@ -204,11 +204,17 @@ def _tuples(value: Any) -> Any:
 def _records(data: dict[str, Any], key: str, cls: type, path: Path) -> list[Any]:
     out = []
     for k, item in enumerate(data.get(key, [])):
+        if not isinstance(item, dict):
+            raise SceneFileError(f"{path}: {key}[{k}]: expected an object, got {type(item).__name__}")
         try:
             out.append(cls(**{name: _tuples(v) for name, v in item.items()}))
         except TypeError as err:
             raise SceneFileError(f"{path}: {key}[{k}]: {err}") from err
     return out
+
+
+_SIDECAR_CONTAINERS: dict[str, type] = {"instances": dict, "metadata": dict, "triangle_instance_runs": list,
+                                         "rooms": list, "floors": list, "stairs": list, "doors": list}
 
 
 def read_sidecar(path: Path, n_triangles: int) -> dict[str, Any]:
@@ -217,7 +223,7 @@ def read_sidecar(path: Path, n_triangles: int) -> dict[str, Any]:
         data = json.loads(path.read_text())
     except FileNotFoundError as err:
         raise SceneFileError(f"{path}: sidecar not found") from err
-    except json.JSONDecodeError as err:
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise SceneFileError(f"{path}: not valid JSON (truncated?): {err}") from err
     if not isinstance(data, dict):
         raise SceneFileError(f"{path}: top level must be an object")
@@ -228,8 +234,13 @@ def read_sidecar(path: Path, n_triangles: int) -> dict[str, Any]:
         raise SceneFileError(
             f"{path}: n_triangles: sidecar says {data['n_triangles']}, mesh has {n_triangles}"
         )
+    for key, kind in _SIDECAR_CONTAINERS.items():
+        if not isinstance(data.get(key, kind()), kind):
+            raise SceneFileError(f"{path}: {key}: expected a JSON {'object' if kind is dict else 'list'}")
     instances: dict[int, InstanceInfo] = {}
     for key, info in data.get("instances", {}).items():
+        if not isinstance(info, dict):
+            raise SceneFileError(f"{path}: instances[{key}]: expected an object, got {type(info).__name__}")
         try:
             instances[int(key)] = InstanceInfo(**info)
         except (TypeError, ValueError) as err:

@@ -170,6 +170,9 @@ class RgbdSequence:
         rgb_ts, rgb_paths = _read_image_list(root, "rgb.txt")
         depth_ts, depth_paths = _read_image_list(root, "depth.txt")
         pairs = associate(depth_ts, rgb_ts, ASSOCIATION_MAX_DIFFERENCE_S)
+        if len(pairs) == 0:
+            raise SequenceFileError(f"{root}: no depth image of depth.txt has a colour image of rgb.txt within "
+                                    f"{ASSOCIATION_MAX_DIFFERENCE_S} s")
         if len(pairs) < len(depth_ts):
             log.warning("%s: %d of %d depth images have no colour image within %.3f s; dropped",
                         root, len(depth_ts) - len(pairs), len(depth_ts), ASSOCIATION_MAX_DIFFERENCE_S)
@@ -227,6 +230,8 @@ def _read_intrinsics(root: Path) -> Intrinsics:
         data = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as err:
         raise SequenceFileError(f"{path}:{err.lineno}: invalid JSON: {err.msg}") from err
+    except UnicodeDecodeError as err:
+        raise SequenceFileError(f"{path}: not UTF-8 text: {err}") from err
     return parse_intrinsics(data, str(path))
 
 
@@ -235,7 +240,11 @@ def _read_image_list(root: Path, name: str) -> tuple[FloatArray, list[Path]]:
     path = root / name
     if not path.is_file():
         raise SequenceFileError(f"{path}: missing")
-    timestamps_s, names, line_nos = parse_image_list(path.read_text(encoding="utf-8"), str(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise SequenceFileError(f"{path}: not UTF-8 text: {err}") from err
+    timestamps_s, names, line_nos = parse_image_list(text, str(path))
     if len(names) == 0:
         raise SequenceFileError(f"{path}: lists no images")
     image_paths = [root / n for n in names]
@@ -246,6 +255,18 @@ def _read_image_list(root: Path, name: str) -> tuple[FloatArray, list[Path]]:
 
 
 # -- writer ---------------------------------------------------------------------------------
+
+
+def check_sequence_folder(path: Path) -> None:
+    """FileExistsError where `path` cannot take a new sequence: it or a parent is a file, or it
+    already holds a sequence (checked before a long recording starts, and by the writer)."""
+    for folder in (path, *path.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise FileExistsError(f"{folder}: a file, not a folder")
+            break
+    if (path / "rgb.txt").exists() or (path / "depth.txt").exists():
+        raise FileExistsError(f"{path} already holds a sequence")
 
 
 class SequenceWriter:
@@ -262,8 +283,7 @@ class SequenceWriter:
         self.intrinsics = parse_intrinsics(
             {"width_px": width, "height_px": height, "K": np.asarray(K, dtype=float).tolist(),
              "depth_scale": depth_scale}, "SequenceWriter")
-        if (self.path / "rgb.txt").exists() or (self.path / "depth.txt").exists():
-            raise FileExistsError(f"{self.path} already holds a sequence")
+        check_sequence_folder(self.path)
         (self.path / "rgb").mkdir(parents=True, exist_ok=True)
         (self.path / "depth").mkdir(exist_ok=True)
         intrinsics_json = {"width_px": width, "height_px": height, "K": self.intrinsics.K.tolist(),
@@ -338,6 +358,7 @@ __all__ = [
     "RgbdSequence",
     "SequenceFileError",
     "SequenceWriter",
+    "check_sequence_folder",
     "depth_m_from_png",
     "depth_png_from_m",
     "parse_image_list",

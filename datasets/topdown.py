@@ -288,7 +288,11 @@ def save_png(path: str | Path, image_rgb: np.ndarray) -> Path:
     """Write an RGB uint8 image as PNG (creating parent folders); returns the path."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), cv2.cvtColor(np.ascontiguousarray(image_rgb), cv2.COLOR_RGB2BGR)):
+    try:
+        written = cv2.imwrite(str(out), cv2.cvtColor(np.ascontiguousarray(image_rgb), cv2.COLOR_RGB2BGR))
+    except cv2.error as err:  # OpenCV has no writer for the name's extension (or it has none)
+        raise OSError(f"{out}: could not be written: no image format for this name (expected a .png path)") from err
+    if not written:
         raise OSError(f"{out}: could not be written")
     log.info("wrote %s (%dx%d)", out, image_rgb.shape[1], image_rgb.shape[0])
     return out

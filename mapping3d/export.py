@@ -115,17 +115,24 @@ def load_map_for_view(map_dir: str | Path) -> dict[str, Any]:
     cloud = o3d.io.read_point_cloud(str(folder / "cloud.ply"))  # type: ignore[arg-type]  # open3d 0.20 stubs: PathLike only
     points = np.asarray(cloud.points)
     colors = (np.asarray(cloud.colors) * 255).astype(np.uint8) if cloud.has_colors() else None
-    floor_ids = np.load(folder / "cloud_floor_ids.npy")
-    if floor_ids.shape[0] != points.shape[0]:
-        raise MapFolderError(f"{folder / 'cloud_floor_ids.npy'}: {floor_ids.shape[0]} ids for {points.shape[0]} points")
+    ids_path = folder / "cloud_floor_ids.npy"
+    try:
+        floor_ids = np.load(ids_path)
+    except (OSError, ValueError, EOFError) as error:  # not an .npy file, or a pickled one
+        raise MapFolderError(f"{ids_path}: unreadable ({error})") from error
+    if floor_ids.shape != (points.shape[0],) or not np.issubdtype(floor_ids.dtype, np.integer):
+        raise MapFolderError(f"{ids_path}: {floor_ids.shape} {floor_ids.dtype} ids for {points.shape[0]} points")
     try:
         floors = json.loads((folder / "floors.json").read_text())
+        floor_z = [float(f["z_m"]) for f in sorted(floors, key=lambda f: f["floor_id"])]
+    except (ValueError, KeyError, TypeError) as error:  # ValueError: JSON, UTF-8 and number errors
+        raise MapFolderError(f"{folder / 'floors.json'}: malformed ({error})") from error
+    try:
         stairs = json.loads((folder / "stairs.json").read_text())
-        floor_z = [f["z_m"] for f in sorted(floors, key=lambda f: f["floor_id"])]
-        boxes = [(np.array(s["footprint_xy_m"]), s["z_range_m"][0] - s["rise_m"], s["z_range_m"][1] + s["rise_m"])
-                 for s in stairs]
-    except (json.JSONDecodeError, KeyError, TypeError) as error:
-        raise MapFolderError(f"{folder}: malformed floors.json or stairs.json ({error})") from error
+        boxes = [(np.array(s["footprint_xy_m"], float).reshape(-1, 2), float(s["z_range_m"][0]) - float(s["rise_m"]),
+                  float(s["z_range_m"][1]) + float(s["rise_m"])) for s in stairs]
+    except (ValueError, KeyError, TypeError, IndexError) as error:
+        raise MapFolderError(f"{folder / 'stairs.json'}: malformed ({error})") from error
     _, T = read_tum_trajectory(folder / "trajectory.txt")
     return {"points_world": points, "colors": colors, "floor_index": np.maximum(floor_ids, 0), "stair_boxes": boxes,
             "trajectory_xyz": T[:, :3, 3] if len(T) else None, "floor_z_m": floor_z}

@@ -30,7 +30,7 @@ from aerrnav.mapping3d.stairs import StairConfig, StairDetection, detect_stairs,
 from aerrnav.mapping3d.surfaces import SurfaceGrid
 from aerrnav.mapping3d.tsdf import TsdfConfig, TsdfFusion
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +67,14 @@ class MapperConfig(BaseModel):
     stairs_every_n_frames: int = Field(default=2, ge=1, description="Stair search period (frames).")
     stairs_window_margin_m: float = Field(default=3.0, ge=0, description="Stair search window around the frame (m).")
     doors_every_n_frames: int = Field(default=5, ge=1, description="Door search period (frames).")
+
+    @model_validator(mode="after")
+    def _ranges_are_ordered(self) -> MapperConfig:
+        if self.min_depth_m >= self.max_depth_m:
+            raise ValueError(f"min_depth_m {self.min_depth_m} must be below max_depth_m {self.max_depth_m}")
+        if self.height_range_m[0] >= self.height_range_m[1]:
+            raise ValueError(f"height_range_m: expected (low, high) with low < high, got {self.height_range_m}")
+        return self
 
 
 @dataclass

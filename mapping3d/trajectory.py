@@ -62,17 +62,21 @@ def read_tum_trajectory(path: str | Path) -> tuple[FloatArray, FloatArray]:
     """Read a TUM trajectory file: (timestamps_s (N,), T_world_cam (N, 4, 4)).
 
     Quaternions are normalised. Raises FileNotFoundError for a missing file and
-    TrajectoryFileError (naming the file and the 1-based line) for a malformed line.
+    TrajectoryFileError (naming the file and the 1-based line) for a malformed line or a file
+    that is not text.
     """
     path = Path(path)
     timestamps_s: list[float] = []
     poses: list[FloatArray] = []
     with path.open(encoding="utf-8") as stream:
-        for line_no, text in enumerate(stream, start=1):
-            parsed = parse_tum_line(text, str(path), line_no)
-            if parsed is not None:
-                timestamps_s.append(parsed[0])
-                poses.append(parsed[1])
+        try:
+            for line_no, text in enumerate(stream, start=1):
+                parsed = parse_tum_line(text, str(path), line_no)
+                if parsed is not None:
+                    timestamps_s.append(parsed[0])
+                    poses.append(parsed[1])
+        except UnicodeDecodeError as err:
+            raise TrajectoryFileError(f"{path}: not UTF-8 text: {err}") from err
     T_world_cam = np.stack(poses) if poses else np.zeros((0, 4, 4))
     return np.array(timestamps_s, dtype=float), T_world_cam
 

@@ -930,7 +930,11 @@ def write_png(path: str | Path, image_rgb: NDArray[np.uint8]) -> Path:
     """Write an RGB uint8 image as PNG (parent folders created); OSError when it cannot be written."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(image_rgb), cv2.COLOR_RGB2BGR)):
+    try:
+        written = cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(image_rgb), cv2.COLOR_RGB2BGR))
+    except cv2.error as err:  # OpenCV has no writer for the name's extension (or it has none)
+        raise OSError(f"could not write {path}: no image format for this name (expected a .png path)") from err
+    if not written:
         raise OSError(f"could not write {path}")
     log.info("wrote %s", path)
     return path
