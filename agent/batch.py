@@ -86,10 +86,17 @@ def scene_groups(episodes: list[Episode], scenes_dir: Path | None, config: RunCo
             for scene_id, group in groupby(ordered, key=lambda e: e.scene_id)]
 
 
+def _expected_cost(group: SceneGroup) -> float:
+    """A scene group's expected run time, in metres of start distance plus a few per episode."""
+    return sum((e.geodesic_distance_m if math.isfinite(e.geodesic_distance_m) else 10.0) + 3.0 for e in group.episodes)
+
+
 def _outputs(groups: list[SceneGroup], workers: int, ray_address: str | None) -> Iterator[EpisodeOutput]:
     """Every group's episode outputs, from the backend asked for (distribute.py), as they finish."""
     from aerrnav.agent import distribute
 
+    if ray_address is not None or workers > 1:
+        groups = sorted(groups, key=_expected_cost, reverse=True)  # longest first: the workers finish together
     if ray_address is not None:
         finished = distribute.ray_outputs(groups, ray_address)
     elif workers > 1 and len(groups) > 1:
