@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml constraints.txt Makefile
 	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	@if command -v nvidia-smi >/dev/null 2>&1 && nvidia-smi >/dev/null 2>&1; then extra=cuda; else extra=cpu; fi; \
-	  $(PIP) install -q -c constraints.txt -e ".[$$extra,planning,odometry,ray,video,dev]"
+	  $(PIP) install -q -c constraints.txt -e ".[$$extra,planning,odometry,ray,video,reasoner,dev]"
 	@touch $(STAMP)
 
 demo: setup

@@ -26,6 +26,7 @@ from aerrnav.agent.aerr_config import AerrConfig
 from aerrnav.agent.modes import SIDE_STEP_MODES, Mode, next_mode, transitions_for
 from aerrnav.agent.parts import EpisodeParts, build_episode_parts
 from aerrnav.agent.perceive import Backends, perceive
+from aerrnav.agent.reasoner import GuardedReasoner
 from aerrnav.agent.records import StepRecord
 from aerrnav.agent.step_context import StepContext
 from aerrnav.datasets.env import Action, AgentBody, Observation
@@ -60,6 +61,7 @@ class AerrAgent:
         self.errors = 0
         self.records: list[StepRecord] = []
         self.last_context: StepContext | None = None  # the last step's context (videos read it)
+        self._reasoner_at_reset: dict[str, int] = {}
 
     def reset(self, episode: Episode) -> None:
         self.parts = self._build_parts(self.config, self.backends, self.body)
@@ -68,9 +70,22 @@ class AerrAgent:
         self.errors = 0
         self.records = []
         self.last_context = None
+        self._reasoner_at_reset = self._reasoner_totals() or {}
         reset = getattr(self.backends.detector, "reset", None)
         if callable(reset):
             reset(detector_seed(episode.episode_id))
+
+    def _reasoner_totals(self) -> dict[str, int] | None:
+        reasoner = self.backends.reasoner
+        return reasoner.stats.totals() if isinstance(reasoner, GuardedReasoner) else None
+
+    def reasoner_counts(self) -> dict[str, int] | None:
+        """The reasoner's calls, fallbacks, tokens, cache hits and retries since the episode began
+        (`ReasonerStats.totals`); None for a reasoner that keeps no stats."""
+        totals = self._reasoner_totals()
+        if totals is None:
+            return None
+        return {name: value - self._reasoner_at_reset.get(name, 0) for name, value in totals.items()}
 
     def act(self, observation: Observation) -> Action:
         t0 = time.perf_counter()

@@ -18,6 +18,47 @@ class ConfigError(ValueError):
     """A configuration file is unreadable or does not validate."""
 
 
+class ReasonerBackendConfig(BaseModel):
+    """Which backend answers the reasoner's questions (the paper's MLLM role).
+
+    rule: the embedded commonsense reasoner (offline, deterministic); openai: any server that
+    speaks OpenAI's chat-completions protocol (OpenAI, vLLM, Ollama, ...), needing the
+    `reasoner` extra. Either way answers are validated and garbage falls back (counted).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    backend: Literal["rule", "openai"] = Field("rule", description="rule: embedded; openai: chat-completions server.")
+    base_url: str | None = Field(
+        None, description="The server's API root, e.g. http://localhost:8000/v1 (vLLM), http://localhost:11434/v1 "
+                          "(Ollama); None: OpenAI's own.",
+    )
+    model: str = Field("gpt-4o", min_length=1, description="Model name as the server knows it.")
+    timeout_s: float = Field(30.0, gt=0, description="Limit of one request, connect to last byte (s).")
+    max_retries: int = Field(3, ge=0, description="Retries after a timeout, connection error, HTTP 429 or 5xx.")
+    retry_backoff_s: float = Field(
+        1.0, ge=0, description="Wait before the first retry (s); it doubles before each further one.",
+    )
+    api_key_env: str = Field(
+        "OPENAI_API_KEY", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$",
+        description="Environment variable the API key is read from (the key itself is never configured, saved or "
+                    "logged); unset: no key, as local servers want.",
+    )
+    cache_dir: Path | None = Field(
+        None, description="Answers are cached here, keyed by model and request (a re-run is identical and makes no "
+                          "call); None: no cache.",
+    )
+    temperature: float = Field(0.0, ge=0, le=2, description="Sampling temperature (0: the most repeatable).")
+    max_tokens: int = Field(300, ge=1, description="Most tokens of one answer.")
+    images: bool = Field(
+        True, description="Send the question's images (region crops, keypoint thumbnails, the current view).",
+    )
+    image_format: Literal["png", "jpeg"] = Field("png", description="Encoding of the images' data URLs.")
+    json_mode: bool = Field(
+        True, description="Ask for response_format json_object; a server that rejects it gets plain requests.",
+    )
+
+
 class RunConfig(BaseModel):
     """Everything a batch run depends on."""
 
@@ -38,6 +79,9 @@ class RunConfig(BaseModel):
                     "{strict: true} or {explore: {floor_budget_steps: 0}}; validated when the agent is built.",
     )
     sim: SimConfig = Field(default_factory=SimConfig, description="Simulator settings.")
+    reasoner: ReasonerBackendConfig = Field(
+        default_factory=ReasonerBackendConfig, description="AERR presets: the reasoner's backend."
+    )
 
     @model_validator(mode="after")
     def _aerr_overrides_validate(self) -> RunConfig:

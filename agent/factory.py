@@ -5,7 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 from aerrnav.agent.aerr_config import AerrConfig
+from aerrnav.agent.config import ReasonerBackendConfig
 from aerrnav.agent.evaluation import Agent
+from aerrnav.agent.reasoner import Reasoner
 from aerrnav.datasets.scene import Scene
 
 AGENT_NAMES = ("oracle", "aerr", "exp", "exp_rec", "exp_rem", "semantic_only", "uncertainty_only", "fixed_no_mllm",
@@ -13,18 +15,19 @@ AGENT_NAMES = ("oracle", "aerr", "exp", "exp_rec", "exp_rem", "semantic_only", "
 
 
 def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, seed: int = 0,
-                    strict: bool = False, overrides: dict[str, Any] | None = None) -> Agent:
+                    strict: bool = False, overrides: dict[str, Any] | None = None,
+                    reasoner: ReasonerBackendConfig | None = None) -> Agent:
     """An AERR preset (`aerr_config.PRESETS`) on the embedded backends.
 
     The embedded detector, scorer, room classifier and tagger read the simulator's semantic
     image with the scene's instance → category annotation (the semantic sensor); the
-    reasoner answers from co-occurrence priors. The noisy detector uses `DetectorNoise()`.
+    reasoner answers from co-occurrence priors, or from the server `reasoner` names
+    (`make_reasoner`). The noisy detector uses `DetectorNoise()`.
     strict: a mode's exception is raised, not counted (`AerrConfig.strict`); overrides: a partial
     AerrConfig laid over the preset (ConfigError naming the field when it does not validate).
     """
     from aerrnav.agent.aerr import AerrAgent
     from aerrnav.agent.aerr_config import PRESETS
-    from aerrnav.agent.commonsense_reasoner import CommonsenseReasoner
     from aerrnav.agent.embedded_perception import (
         DetectorNoise,
         SemanticDetector,
@@ -40,9 +43,21 @@ def make_aerr_agent(scene: Scene, preset: str, noisy_detector: bool = False, see
     categories = {k: v.category for k, v in scene.instances.items()}
     noise = DetectorNoise() if noisy_detector else DetectorNoise.perfect()
     backends = Backends(SemanticDetector(categories, noise, seed), SemanticScorer(categories),
-                        SemanticRoomClassifier(categories), SemanticTagger(categories), CommonsenseReasoner(), categories)
+                        SemanticRoomClassifier(categories), SemanticTagger(categories), make_reasoner(reasoner), categories)
     config = preset_config(preset, (overrides or {}) | ({"strict": True} if strict else {}))
     return AerrAgent(config, backends, build_parts=build_episode_parts)
+
+
+def make_reasoner(config: ReasonerBackendConfig | None = None) -> Reasoner:
+    """The reasoner backend a run config names: the embedded `CommonsenseReasoner` (rule, the
+    default) or `OpenAIReasoner` on a chat-completions server (openai)."""
+    if config is None or config.backend == "rule":
+        from aerrnav.agent.commonsense_reasoner import CommonsenseReasoner
+
+        return CommonsenseReasoner()
+    from aerrnav.agent.openai_reasoner import OpenAIReasoner
+
+    return OpenAIReasoner(config)
 
 
 def preset_config(preset: str, overrides: dict[str, Any]) -> AerrConfig:

@@ -85,7 +85,8 @@ class RecoverMode:
         layers = ctx.layers
         assert layers is not None
         if self.config.use_reasoner:
-            situation = Situation(self.motion.free_directions(ctx), ctx.bearing_rad(goal), float(math.dist(ctx.xy, goal)))
+            situation = Situation(self.motion.free_directions(ctx), ctx.bearing_rad(goal), float(math.dist(ctx.xy, goal)),
+                                  rgb=ctx.observation.rgb)
             actions = self.reasoner.fine_grained_actions(situation)
             if actions:
                 return actions

@@ -60,4 +60,5 @@ def perceive(ctx: StepContext, config: AerrConfig, backends: Backends, targets: 
     if ctx.floor_id is not None:
         keypoints.add_floor(ctx.floor_id)
         for door in new_doors:
-            keypoints.add_entrance(ctx.floor_id, np.array(door.center_xy_m), door.normal_yaw_rad, ctx.step, description="doorway")
+            keypoints.add_entrance(ctx.floor_id, np.array(door.center_xy_m), door.normal_yaw_rad, ctx.step, rgb=obs.rgb,
+                                   description="doorway")

@@ -6,26 +6,32 @@ passes through `GuardedReasoner`: it is parsed and validated, and a malformed or
 out-of-range answer is replaced by a documented fallback, logged and counted in
 `ReasonerStats`. The embedded backend is `CommonsenseReasoner`
 (`agent/commonsense_reasoner.py`); a real MLLM backend implements
-`RawReasoner.answer(question, prompt) -> str` and is wrapped the same way.
+`RawReasoner.answer(question, prompt) -> str` and is wrapped the same way
+(`agent/openai_reasoner.py`). Questions may carry images (uint8 RGB arrays: region crops,
+keypoint thumbnails, the current view) for a multimodal backend; the embedded one ignores
+them. Parsing lives in `agent/reasoner_answers.py`.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import re
 from collections import Counter, deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
+import numpy as np
 from aerrnav.agent.perception import ReasonerAnswerError, ReasonerBackendError
 from aerrnav.agent.priors import UNKNOWN_ROOM
+from aerrnav.agent.reasoner_answers import parse_actions_answer, parse_keypoint_answer, parse_waypoint_answer
 from aerrnav.datasets.env import Action
 from aerrnav.planning.keypoints import KeypointGraph
+from numpy.typing import NDArray
 
 log = logging.getLogger(__name__)
+
+Image = NDArray[np.uint8]  # (H, W, 3) uint8 RGB
 
 KeypointPurpose = Literal["verify_target", "find_stairs"]
 # Directions of `Situation.free_directions`, as bearings relative to the heading (rad, left positive).
@@ -51,13 +57,14 @@ class RegionDescription:
     """One candidate of slow thinking: a region's room type and objects, and where it lies.
 
     direction: free text for the prompt ("left door", "ahead"); frontier_id: the frontier
-    the region leads to, if the caller matched one.
+    the region leads to, if the caller matched one; rgb: the region's crop of the view, if any.
     """
 
     room_type: str
     objects: tuple[str, ...] = ()
     direction: str = ""
     frontier_id: int | None = None
+    rgb: Image | None = field(default=None, compare=False, repr=False)
 
     def text(self) -> str:
         where = f" ({self.direction})" if self.direction else ""
@@ -66,13 +73,14 @@ class RegionDescription:
 
 @dataclass(frozen=True)
 class KeypointSummary:
-    """What the reasoner sees of a keypoint: its room type, objects, floor and description."""
+    """What the reasoner sees of a keypoint: its room type, objects, floor, description and thumbnail."""
 
     id: int
     room_type: str
     objects: tuple[str, ...]
     floor: int
     description: str = ""
+    rgb: Image | None = field(default=None, compare=False, repr=False)
 
     def text(self) -> str:
         extra = f"; {self.description}" if self.description else ""
@@ -83,7 +91,7 @@ def keypoint_summaries(graph: KeypointGraph, floor_id: int | None = None) -> lis
     """Summaries of the graph's keypoints (of one floor when given), by id."""
     keypoints = graph.keypoints() if floor_id is None else graph.keypoints_on(floor_id)
     return [
-        KeypointSummary(k.id, graph.room_type(k.room_id), tuple(k.objects), k.floor_id, k.description)
+        KeypointSummary(k.id, graph.room_type(k.room_id), tuple(k.objects), k.floor_id, k.description, k.rgb)
         for k in keypoints
     ]
 
@@ -95,7 +103,8 @@ class Situation:
     free_directions: the subset of "forward", "left", "right", "back" with free space next
     to the robot; goal_bearing_rad: direction of the goal relative to the heading (left
     positive), None if unknown; goal_distance_m: distance to it (m), None if unknown;
-    max_actions: most actions in one answer; turn_angle_rad, forward_step_m: action sizes.
+    max_actions: most actions in one answer; turn_angle_rad, forward_step_m: action sizes;
+    rgb: the current view, if any.
     """
 
     free_directions: tuple[str, ...]
@@ -105,6 +114,7 @@ class Situation:
     turn_angle_rad: float = math.radians(30.0)
     forward_step_m: float = 0.25
     description: str = ""
+    rgb: Image | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -166,96 +176,18 @@ def render_prompt(question: Question) -> str:
     )
 
 
-def _json_object(raw: object) -> dict[str, Any]:
-    if isinstance(raw, dict):
-        return raw
-    if not isinstance(raw, str):
-        raise ReasonerAnswerError(f"answer is a {type(raw).__name__}, not text")
-    start, end = raw.find("{"), raw.rfind("}")
-    if start < 0 or end <= start:
-        raise ReasonerAnswerError(f"no JSON object in answer {raw[:80]!r}")
-    try:
-        value = json.loads(raw[start : end + 1])
-    except json.JSONDecodeError as err:
-        raise ReasonerAnswerError(f"answer is not valid JSON: {err}") from err
-    if not isinstance(value, dict):
-        raise ReasonerAnswerError("answer JSON is not an object")
-    return value
-
-
-def _rationale(obj: Mapping[str, Any]) -> str:
-    value = obj.get("rationale", "")
-    return value if isinstance(value, str) else str(value)
-
-
-def _strict_int(value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | str):
-        raise ReasonerAnswerError(f"{value!r} is not an integer")
-    if isinstance(value, str):
-        if not re.fullmatch(r"\s*-?\d+\s*", value):
-            raise ReasonerAnswerError(f"{value!r} is not an integer")
-        return int(value)
-    return value
-
-
-def parse_waypoint_answer(raw: object, n_candidates: int) -> tuple[int, str]:
-    """{"index": i, "rationale": ...} (or a bare integer) with 0 <= i < n_candidates."""
-    if isinstance(raw, str) and re.fullmatch(r"\s*\d+\s*", raw):
-        index, rationale = int(raw), ""
-    else:
-        obj = _json_object(raw)
-        if "index" not in obj:
-            raise ReasonerAnswerError("answer has no 'index'")
-        index, rationale = _strict_int(obj["index"]), _rationale(obj)
-    if not 0 <= index < n_candidates:
-        raise ReasonerAnswerError(f"index {index} out of range 0..{n_candidates - 1}")
-    return index, rationale
-
-
-def parse_keypoint_answer(raw: object, valid_ids: Sequence[int]) -> tuple[list[int], str]:
-    """{"ids": [...], "rationale": ...}; every id must be offered; repeats are dropped."""
-    obj = _json_object(raw)
-    ids = obj.get("ids")
-    if not isinstance(ids, list):
-        raise ReasonerAnswerError("answer has no 'ids' list")
-    valid = set(valid_ids)
-    out: list[int] = []
-    for value in ids:
-        kp_id = _strict_int(value)
-        if kp_id not in valid:
-            raise ReasonerAnswerError(f"keypoint {kp_id} was not offered")
-        if kp_id not in out:
-            out.append(kp_id)
-    return out, _rationale(obj)
-
-
-def parse_actions_answer(raw: object, max_actions: int) -> tuple[list[Action], str]:
-    """{"actions": [names or values], "rationale": ...}: 1..max_actions actions, STOP not allowed."""
-    obj = _json_object(raw)
-    values = obj.get("actions")
-    if not isinstance(values, list) or not values:
-        raise ReasonerAnswerError("answer has no non-empty 'actions' list")
-    if len(values) > max_actions:
-        raise ReasonerAnswerError(f"{len(values)} actions, at most {max_actions} allowed")
-    actions: list[Action] = []
-    for value in values:
-        try:
-            action = Action[value.strip().upper()] if isinstance(value, str) else Action(_strict_int(value))
-        except (KeyError, ValueError) as err:
-            raise ReasonerAnswerError(f"{value!r} is not an action") from err
-        if action is Action.STOP:
-            raise ReasonerAnswerError("STOP is not a fine-grained action")
-        actions.append(action)
-    return actions, _rationale(obj)
+BACKEND_COUNTS = ("prompt_tokens", "completion_tokens", "cache_hits", "retries")
 
 
 @dataclass
 class ReasonerStats:
-    """Counters of reasoner calls and fallbacks per question kind, plus the latest errors."""
+    """Counters of reasoner calls and fallbacks per question kind, the latest errors, and what a
+    backend counts in `usage` (`BACKEND_COUNTS`: tokens from the server's usage, cache hits, retries)."""
 
     calls: Counter[str] = field(default_factory=Counter)
     fallbacks: Counter[str] = field(default_factory=Counter)
     recent_errors: deque[str] = field(default_factory=lambda: deque(maxlen=20))
+    usage: Counter[str] = field(default_factory=Counter)
 
     @property
     def total_calls(self) -> int:
@@ -270,7 +202,13 @@ class ReasonerStats:
             "calls": dict(self.calls),
             "fallbacks": dict(self.fallbacks),
             "recent_errors": list(self.recent_errors),
+            "usage": dict(self.usage),
         }
+
+    def totals(self) -> dict[str, int]:
+        """calls, fallbacks and the `BACKEND_COUNTS`, summed over question kinds."""
+        return {"calls": self.total_calls, "fallbacks": self.total_fallbacks,
+                **{name: int(self.usage[name]) for name in BACKEND_COUNTS}}
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ agent and the group keeps its episodes' order.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import tempfile
 from collections.abc import Iterator
@@ -75,7 +76,8 @@ def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
         return OracleAgent(sim.navgraph, config.sim.body, config.success_distance_m)
     from aerrnav.agent.factory import make_aerr_agent
 
-    return make_aerr_agent(sim.scene, config.agent, config.noisy_detector, config.seed, overrides=config.aerr)
+    return make_aerr_agent(sim.scene, config.agent, config.noisy_detector, config.seed, overrides=config.aerr,
+                           reasoner=config.reasoner)
 
 
 def error_row(episode: Episode, reason: str, config: RunConfig) -> EpisodeResult:
@@ -121,7 +123,9 @@ def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records:
         log.exception("episode %s could not be run", episode.episode_id)
         return EpisodeOutput(error_row(episode, "evaluation_exception", config))
     records = list(agent.records) if keep_records and isinstance(agent, RecordingAgent) else None
-    return EpisodeOutput(run.result, run.trajectory_xyz, records, mp4)
+    counts = getattr(agent, "reasoner_counts", None)  # the AERR agent's reasoner calls, fallbacks, tokens
+    result = dataclasses.replace(run.result, reasoner=counts()) if callable(counts) else run.result
+    return EpisodeOutput(result, run.trajectory_xyz, records, mp4)
 
 
 def _filmed(sim: EmbeddedSim, agent: Agent, episode: Episode, config: RunConfig) -> tuple[EpisodeRun, bytes]:

@@ -68,7 +68,8 @@ class SlowThinking:
             room, _ = b.rooms.classify(obs, mask)
             objects = b.tagger.tags(obs, mask)
             k = int(inside[np.argmin(np.abs(bearings[inside] - region.bearing_rad))])
-            candidates.append(RegionDescription(room, tuple(objects), region.kind, frontiers[k].frontier_id))
+            crop = obs.rgb[:, region.col_start : region.col_end].copy()  # what a multimodal reasoner sees
+            candidates.append(RegionDescription(room, tuple(objects), region.kind, frontiers[k].frontier_id, crop))
             frontier_of.append(k)
         if len(candidates) < 2:
             return None

@@ -87,7 +87,9 @@ class EpisodeResult:
     Distances in metres: `distance_to_goal_m` is DTS (geodesic to the success region at
     the end), `geodesic_distance_m` the start distance l. `failure` names the failure
     mode (None on success). `error` is set on an error row (the episode could not be run:
-    `unreachable_start`, `scene_missing`, ...); it counts as a failure.
+    `unreachable_start`, `scene_missing`, ...); it counts as a failure. `reasoner`: the AERR
+    agent's reasoner counts (calls, fallbacks, prompt_tokens, completion_tokens, cache_hits,
+    retries), None for agents without a reasoner and error rows.
     """
 
     episode_id: str
@@ -106,6 +108,7 @@ class EpisodeResult:
     stop_called: bool
     failure: str | None = None
     error: str | None = None
+    reasoner: dict[str, int] | None = dataclasses.field(default=None, hash=False)  # a dict: left out of hash()
 
     @classmethod
     def error_row(cls, episode_id: str, scene_id: str, object_category: str, reason: str,
@@ -141,6 +144,8 @@ class EpisodeResult:
             values[name] = math.nan if values[name] is None else float(values[name])  # JSON null: not finite
         for name in ("steps", "floors_visited"):
             values[name] = int(values[name])
+        if values.get("reasoner") is not None:
+            values["reasoner"] = {str(k): int(v) for k, v in dict(values["reasoner"]).items()}
         return cls(**values)
 
 
