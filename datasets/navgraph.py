@@ -75,14 +75,33 @@ class NavGraph:
     def locate(self, xyz: NDArray[np.float64], tolerance_m: float | None = None) -> int:
         """Node under a world point: the walkable level of its column closest in height, or -1."""
         tolerance = self.body.max_climb_m + 0.05 if tolerance_m is None else tolerance_m
-        i, j, inside = self.column_of(np.asarray(xyz, float)[:2])
-        if not inside[0]:
+        # One point: the column in scalar arithmetic (the same floor of the same float64 quotient
+        # as `column_of`, without its array overhead; the planners call this per search state).
+        x, y = float(xyz[0]), float(xyz[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
             return -1
-        nodes = self.node_of[:, i[0], j[0]]
-        dz = np.abs(self.heights[:, i[0], j[0]] - float(xyz[2]))
+        i = math.floor((x - float(self.origin_xy[0])) / self.cell_m)
+        j = math.floor((y - float(self.origin_xy[1])) / self.cell_m)
+        if not (0 <= i < self.heights.shape[1] and 0 <= j < self.heights.shape[2]):
+            return -1
+        nodes = self.node_of[:, i, j]
+        dz = np.abs(self.heights[:, i, j] - float(xyz[2]))
         dz = np.where(nodes >= 0, dz, np.inf)
         level = int(np.argmin(dz))
         return int(nodes[level]) if dz[level] <= tolerance else -1
+
+    def locate_many(self, xyz: NDArray[np.float64], tolerance_m: float | None = None) -> NDArray[np.int64]:
+        """`locate` of each of (N,3) points at once: node ids, -1 where none."""
+        tolerance = self.body.max_climb_m + 0.05 if tolerance_m is None else tolerance_m
+        points = np.asarray(xyz, float).reshape(-1, 3)
+        i, j, inside = self.column_of(points[:, :2])
+        nodes = self.node_of[:, i, j]  # (L, N)
+        # float32 differences, as `locate` takes them (a float32 column minus a Python float)
+        dz = np.where(nodes >= 0, np.abs(self.heights[:, i, j] - points[:, 2].astype(np.float32)), np.inf)
+        level = np.argmin(dz, axis=0)
+        columns = np.arange(points.shape[0])
+        found = inside & (dz[level, columns] <= tolerance)
+        return np.where(found, nodes[level, columns], -1).astype(np.int64)
 
     def nearest_node(self, xyz: NDArray[np.float64], max_distance_m: float = 0.5) -> int:
         """Closest walkable node to a world point within `max_distance_m` (3D), or -1."""
@@ -117,13 +136,18 @@ class NavGraph:
             return None
         return np.array([target[0], target[1], float(z[-1])])
 
-    def distance_field(self, source_nodes: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
-        """Geodesic distance (m) from every node to the nearest source, and predecessors toward it."""
+    def distance_field(self, source_nodes: NDArray[np.int64],
+                       limit_m: float = math.inf) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+        """Geodesic distance (m) from every node to the nearest source, and predecessors toward it.
+
+        With `limit_m`, nodes farther than that are left at inf (predecessor -9999); the search
+        stops there, and the nodes within get the same distances and predecessors.
+        """
         sources = np.unique(np.asarray(source_nodes, dtype=np.int64))
         if sources.size == 0:
             return np.full(self.n_nodes, np.inf), np.full(self.n_nodes, -9999, np.int32)
         dist, pred, _ = csgraph.dijkstra(self.graph, directed=False, indices=sources, min_only=True,
-                                         return_predecessors=True)
+                                         return_predecessors=True, limit=limit_m)
         return dist, pred.astype(np.int32)
 
     def path_to_source(self, node: int, predecessors: NDArray[np.int32]) -> list[int]:

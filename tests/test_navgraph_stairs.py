@@ -125,3 +125,37 @@ def test_no_standing_place_under_a_step_edge() -> None:
     nxt = graph.heights[np.minimum(level + 1, graph.heights.shape[0] - 1), i, j]
     above[has_next] = np.where(np.isnan(nxt[has_next]), np.inf, nxt[has_next] - graph.heights[level, i, j][has_next])
     assert level.size > 1000 and (above >= AgentBody().height_m).all()
+
+
+def _locate_through_column_of(graph, xyz, tolerance_m=None) -> int:
+    """`NavGraph.locate` as it was (the column through `column_of`'s array path): the reference."""
+    tolerance = graph.body.max_climb_m + 0.05 if tolerance_m is None else tolerance_m
+    with np.errstate(invalid="ignore"):
+        i, j, inside = graph.column_of(np.asarray(xyz, float)[:2])
+    if not inside[0]:
+        return -1
+    nodes = graph.node_of[:, i[0], j[0]]
+    dz = np.where(nodes >= 0, np.abs(graph.heights[:, i[0], j[0]] - float(xyz[2])), np.inf)
+    level = int(np.argmin(dz))
+    return int(nodes[level]) if dz[level] <= tolerance else -1
+
+
+def test_locate_and_locate_many_find_the_reference_nodes() -> None:
+    graph = build_navgraph(staircase_scene("U"))
+    rng = np.random.default_rng(0)
+    nodes = graph.node_xyz[rng.integers(0, graph.n_nodes, 1500)]
+    cell_corner = np.floor((nodes[:, :2] - graph.origin_xy) / graph.cell_m) * graph.cell_m + graph.origin_xy
+    lo, hi = graph.origin_xy - 1.0, graph.origin_xy + np.array(graph.heights.shape[1:]) * graph.cell_m + 1.0
+    points = np.concatenate([
+        nodes,  # cell centres
+        nodes + rng.normal(0.0, [0.05, 0.05, 0.15], nodes.shape),  # near them, some between levels
+        np.column_stack([cell_corner, nodes[:, 2] + graph.body.max_climb_m + 0.05]),  # cell borders, tolerance edge
+        np.column_stack([rng.uniform(lo, hi, (1500, 2)), rng.uniform(-1.0, 4.0, 1500)]),  # anywhere, off the grid too
+        [[np.nan, 0.0, 0.0], [0.0, np.nan, 0.0], [1.0, 1.0, np.nan], [np.inf, 0.0, 0.0], [1e30, -1e30, 0.0]],
+    ])
+    for tolerance in (None, 0.05):
+        expected = np.array([_locate_through_column_of(graph, p, tolerance) for p in points])
+        assert (expected >= 0).sum() >= 1500  # the cell centres at least
+        assert np.array_equal([graph.locate(p, tolerance) for p in points], expected)
+        with np.errstate(invalid="ignore"):
+            assert np.array_equal(graph.locate_many(points, tolerance), expected)
