@@ -21,6 +21,8 @@ log = logging.getLogger(__name__)
 
 
 class Agent(Protocol):
+    """An agent; one that sets `needs_images = False` (reads poses only) gets blank images."""
+
     name: str
 
     def reset(self, episode: Episode) -> None: ...
@@ -38,10 +40,10 @@ class EpisodeRun:
     agent_seconds: float
 
 
-def run_episode(sim: EmbeddedSim, agent: Agent, episode: Episode, success_distance_m: float,
-                on_step: Callable[[int, Observation, Action], None] | None = None) -> EpisodeRun:
-    """Run one episode to its end; an agent exception ends it with failure "agent_error"."""
-    goal = GoalDistance(sim.navgraph, episode)
+def _steps(sim: EmbeddedSim, agent: Agent, episode: Episode, goal: GoalDistance,
+           on_step: Callable[[int, Observation, Action], None] | None) -> tuple[float, list[int], str | None, float]:
+    """Reset, then act and step until the episode is over: the start distance (m), the actions, the
+    failure so far ("agent_error" or None) and the agent's compute time (s)."""
     observation = sim.reset(episode)
     start_distance = goal.at(np.array(observation.extras["true_pose"].xyz_world))
     agent.reset(episode)
@@ -61,6 +63,18 @@ def run_episode(sim: EmbeddedSim, agent: Agent, episode: Episode, success_distan
         observation = sim.step(action)
         if on_step is not None:
             on_step(len(actions), observation, action)
+    return start_distance, actions, failure, agent_seconds
+
+
+def run_episode(sim: EmbeddedSim, agent: Agent, episode: Episode, success_distance_m: float,
+                on_step: Callable[[int, Observation, Action], None] | None = None) -> EpisodeRun:
+    """Run one episode to its end; an agent exception ends it with failure "agent_error"."""
+    goal = GoalDistance(sim.navgraph, episode)
+    sim.render_images = getattr(agent, "needs_images", True)  # the oracle reads poses only
+    try:
+        start_distance, actions, failure, agent_seconds = _steps(sim, agent, episode, goal, on_step)
+    finally:
+        sim.render_images = True
     state = sim.state
     assert state is not None
     trajectory = np.array(state.trajectory_xyz)

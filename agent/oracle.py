@@ -117,6 +117,7 @@ class OracleAgent:
     """
 
     name = "oracle"
+    needs_images = False  # it reads the true pose only: the simulator skips rendering
 
     def __init__(self, navgraph: NavGraph, body: AgentBody, success_distance_m: float,
                  heuristic_weight: float = 1.5, max_expansions: int = 300_000,

@@ -40,6 +40,7 @@ class VideoRecorder:
     def __init__(self, agent: Agent, path: Path, fps: float = 8.0, height_px: int = 360) -> None:
         self.agent, self.path, self.fps, self.height_px = agent, path, fps, height_px
         self.name = agent.name
+        self.needs_images = True  # a video shows the view, whatever the agent reads
         self.frames = 0
         self._writer: Any = None
         self._target = ""

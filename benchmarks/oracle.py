@@ -18,7 +18,9 @@ An episode's time is the oracle's own compute, `reset` (the goal's distance fiel
 `act` (the searches), in CPU seconds of the thread that runs them (`*_s_per_episode`, of which
 `*_reset_s_per_episode`; other jobs sharing the cores change CPU time least) and on the wall
 clock (`*_oracle_wall_s_per_episode`). `*_wall_s_per_episode` is the whole episode on the wall
-clock, the simulator's steps and rendering at `--width` × `--height` included. `speedup` is
+clock, the simulator's steps included: the old run renders every step at `--width` × `--height`
+(as 685a2d6 did), full and fast do not (the oracle sets `needs_images = False`, so the simulator
+hands it blank images); `episode_speedup` is old over fast on the whole episode. `speedup` is
 old over fast per episode on the mean, `search_speedup` the same without `reset`. The old and
 full oracles must take the same actions; the benchmark checks it. Other jobs may share the
 cores: compare the runs of one invocation only. The last printed line is one JSON object with
@@ -47,9 +49,10 @@ class TimedAgent:
     renderer's worker threads spinning on after a step, change it least), `seconds` on the wall
     clock."""
 
-    def __init__(self, agent) -> None:
+    def __init__(self, agent, needs_images: bool) -> None:
         self.agent = agent
         self.name = agent.name
+        self.needs_images = needs_images
         self.cpu_s = 0.0
         self.reset_cpu_s = 0.0
         self.seconds = 0.0
@@ -110,7 +113,7 @@ def run_one(run: str, sim, episode, success_distance_m: float) -> dict:
 
     oracle = OracleAgent(sim.navgraph, sim.config.body, success_distance_m,
                          strategy="segments" if run == "fast" else "full")
-    agent = TimedAgent(oracle)
+    agent = TimedAgent(oracle, needs_images=run == "old" or oracle.needs_images)  # 685a2d6 rendered every step
     t0 = time.perf_counter()
     if run == "old":
         with former_locate():
@@ -129,8 +132,8 @@ def main() -> None:
     parser.add_argument("--houses", type=int, default=4, help="Houses (seeds seed, seed + 1, ...).")
     parser.add_argument("--episodes-per-house", type=int, default=4, help="Episodes drawn per house.")
     parser.add_argument("--floors", type=int, default=3, help="Floors of every house.")
-    parser.add_argument("--width", type=int, default=160, help="Image width (px); the oracle reads no images.")
-    parser.add_argument("--height", type=int, default=120, help="Image height (px).")
+    parser.add_argument("--width", type=int, default=640, help="Image width (px) the old run renders at.")
+    parser.add_argument("--height", type=int, default=480, help="Image height (px).")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
 
@@ -179,6 +182,7 @@ def main() -> None:
     figures["speedup"] = figures["old_s_per_episode"] / figures["fast_s_per_episode"]  # type: ignore[operator]
     figures["speedup_vs_full"] = figures["full_s_per_episode"] / figures["fast_s_per_episode"]  # type: ignore[operator]
     figures["speedup_wall"] = figures["old_oracle_wall_s_per_episode"] / figures["fast_oracle_wall_s_per_episode"]  # type: ignore[operator]
+    figures["episode_speedup"] = figures["old_wall_s_per_episode"] / figures["fast_wall_s_per_episode"]  # type: ignore[operator]
     figures["search_speedup"] = ((figures["old_s_per_episode"] - figures["old_reset_s_per_episode"])  # type: ignore[operator]
                                  / (figures["fast_s_per_episode"] - figures["fast_reset_s_per_episode"]))  # type: ignore[operator]
     figures["speedup_median"] = statistics.median(o["oracle_s"] / f["oracle_s"] for o, f in zip(rows["old"], rows["fast"], strict=True))
@@ -196,7 +200,7 @@ def main() -> None:
     print(f"speed-up: {figures['speedup']:.1f}x against the old oracle (median per episode "
           f"{figures['speedup_median']:.1f}x; wall clock {figures['speedup_wall']:.1f}x), "
           f"{figures['speedup_vs_full']:.1f}x against the full search today; searches alone "
-          f"{figures['search_speedup']:.1f}x; "
+          f"{figures['search_speedup']:.1f}x; whole episodes {figures['episode_speedup']:.1f}x; "
           f"fast fallbacks {figures['fast_fallbacks']}, whole fields {figures['fast_whole_fields']}; replans "
           f"{figures['replans']}; old and full take the same actions: {same_actions}")
     print(json.dumps({k: round(v, 4) if isinstance(v, float) and math.isfinite(v) else v for k, v in figures.items()}))

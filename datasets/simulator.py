@@ -87,6 +87,10 @@ class EmbeddedSim:
         self._rng = np.random.default_rng(seed)
         self.state: SimState | None = None
         self.episode: Episode | None = None
+        # False: observations carry blank images (zeros, depth all invalid) and no semantics, for an
+        # agent that reads only poses (the oracle); rendering is most of an episode's time.
+        self.render_images = True
+        self._blank: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- Env protocol -------------------------------------------------------------------
     def reset(self, episode: Episode) -> Observation:
@@ -168,12 +172,25 @@ class EmbeddedSim:
         state = self._require_state()
         cam_h = self.config.body.camera_height_m
         T_true = T_world_cam_from_pose(state.pose.xyz_array(), state.pose.yaw_rad, state.pose.pitch_rad, cam_h)
-        frame = self.raycaster.render(self.K, T_true, self.config.width_px, self.config.height_px,
-                                      self.config.min_depth_m, self.config.max_depth_m)
         est = state.estimate
         T_est = T_true if est is state.pose else T_world_cam_from_pose(est.xyz_array(), est.yaw_rad, est.pitch_rad, cam_h)
+        if not self.render_images:
+            rgb, depth = self._blank_images()
+            return Observation(rgb, depth, self.K, T_est, est, state.steps, None, collided,
+                               extras={"true_pose": state.pose})
+        frame = self.raycaster.render(self.K, T_true, self.config.width_px, self.config.height_px,
+                                      self.config.min_depth_m, self.config.max_depth_m)
         return Observation(frame.rgb, frame.depth_m, self.K, T_est, est, state.steps, frame.semantic_ids, collided,
                            extras={"true_pose": state.pose})
+
+    def _blank_images(self) -> tuple[np.ndarray, np.ndarray]:
+        """A black RGB image and an all-invalid depth image of the sensor's size (made once, read-only)."""
+        if self._blank is None:
+            h, w = self.config.height_px, self.config.width_px
+            rgb, depth = np.zeros((h, w, 3), np.uint8), np.zeros((h, w), np.float32)
+            rgb.flags.writeable = depth.flags.writeable = False
+            self._blank = (rgb, depth)
+        return self._blank
 
     def _noisy_move(self, estimate: Pose, delta_world: np.ndarray) -> Pose:
         """The estimate advanced by the true move's length along its own heading, with noise."""

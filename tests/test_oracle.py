@@ -143,3 +143,30 @@ def test_a_start_beyond_the_bounded_field_gets_the_whole_field(world) -> None:
     run = run_episode(sim, agent, dataclasses.replace(episode, geodesic_distance_m=2.0), SUCCESS_M)
     assert run.result.success and agent.stats.whole_fields == 1 and agent.stats.searches == 1
     assert agent.goal is not None and np.isinf(agent.goal.limit_m)
+
+
+class _Watching:
+    """The oracle, wrapped: it asks for images and notes whether it got rendered ones."""
+
+    needs_images = True
+
+    def __init__(self, oracle: OracleAgent) -> None:
+        self.oracle, self.name, self.rendered = oracle, oracle.name, []
+
+    def reset(self, episode: Episode) -> None:
+        self.oracle.reset(episode)
+
+    def act(self, observation):
+        self.rendered.append(bool(observation.rgb.any()))
+        return self.oracle.act(observation)
+
+
+def test_the_oracle_runs_without_rendering_and_takes_the_same_actions(world) -> None:
+    sim, episode = world
+    blind = run_episode(sim, _oracle(sim), episode, SUCCESS_M)
+    watching = _Watching(_oracle(sim))
+    seeing = run_episode(sim, watching, episode, SUCCESS_M)
+    assert blind.actions == seeing.actions and blind.result.success
+    assert any(watching.rendered) and sim.render_images  # rendering is back on after the episode
+    observation = sim.reset(episode)
+    assert observation.rgb.any()
