@@ -32,8 +32,9 @@ class Episode:
 
     `geodesic_distance_m` is start -> nearest view point at generation time (inf if
     unreachable); `start_floor`/`goal_floor` are floor indices (None when unknown, e.g.
-    real HM3D files); `inter_floor` is True when the start and the nearest goal view
-    point are on different floors.
+    real HM3D files, until a run fills them in from the scene's floors); `inter_floor` is True
+    when the start and the nearest goal view point are on different floors.
+    `euclidean_distance_m` is NaN when the file gives none.
     """
 
     episode_id: str

@@ -11,6 +11,9 @@ Our own fields live where habitat-lab ignores them: `start_floor`, `goal_floor`,
 goal floors in the shard's top-level `goal_floors_by_category` (lists parallel to
 `goals_by_category`). Positions round-trip exactly; yaws to about 1e-15 rad, wrapped to
 (-pi, pi].
+
+`info` is free-form in Habitat: keys other than the ones above are kept in `info_extra`, and
+`euclidean_distance` may be null or absent (NaN here, null when written back).
 """
 
 from __future__ import annotations
@@ -184,7 +187,7 @@ def _episode(raw: Any, field: str, goals_by_key: dict[str, Any], categories: dic
         object_category=category,
         goals=goals,
         geodesic_distance_m=_req(info, "geodesic_distance", ifield, float),
-        euclidean_distance_m=_req(info, "euclidean_distance", ifield, float),
+        euclidean_distance_m=_opt(info, "euclidean_distance", ifield, float, math.nan),  # null/absent: unknown
         closest_goal_object_id=_opt(info, "closest_goal_object_id", ifield, int),
         scene_dataset_config=_opt(raw, "scene_dataset_config", field, str, ""),
         start_floor=_opt(info, "start_floor", ifield, int),
@@ -280,7 +283,8 @@ def _episode_json(ep: Episode, path: Path, field: str) -> dict[str, Any]:
     clash = sorted(_RESERVED_INFO_KEYS & ep.info_extra.keys())
     if clash:
         raise EpisodeFileError(path, f"{field}.info_extra", f"keys {clash} are reserved")
-    hab_info = (float(ep.geodesic_distance_m), float(ep.euclidean_distance_m), ep.closest_goal_object_id)
+    euclidean = None if math.isnan(ep.euclidean_distance_m) else float(ep.euclidean_distance_m)
+    hab_info = (float(ep.geodesic_distance_m), euclidean, ep.closest_goal_object_id)
     info = dict(zip(_HAB_INFO_KEYS, hab_info, strict=True))
     info.update({k: getattr(ep, k) for k in _FLOOR_KEYS if getattr(ep, k) is not None})
     info.update(ep.info_extra)
@@ -352,9 +356,7 @@ def _group_by_shard(episode_set: EpisodeSet, content_dir: Path) -> dict[str, lis
             problem = f"{ep.scene_id!r} and {by_stem[stem][0].scene_id!r} share a shard name"
             raise EpisodeFileError(shard, f"{field}.scene_id", problem)
         if ep.object_category not in episode_set.category_to_task_category_id:
-            raise EpisodeFileError(
-                shard, f"{field}.object_category", f"unknown category {ep.object_category!r}"
-            )
+            raise EpisodeFileError(shard, f"{field}.object_category", f"unknown category {ep.object_category!r}")
         if not ep.goals:
             raise EpisodeFileError(shard, f"{field}.goals", "an episode needs at least one goal")
         by_stem.setdefault(stem, []).append(ep)
@@ -373,33 +375,22 @@ def save_episode_set(
     """
     split_path = Path(split_path)
     content_dir = split_path.parent / "content"
-    maps = dict(
-        zip(
-            _MAP_KEYS,
-            (episode_set.category_to_task_category_id, episode_set.category_to_scene_annotation_category_id),
-            strict=True,
-        )
-    )
+    maps = dict(zip(_MAP_KEYS, (episode_set.category_to_task_category_id,
+                                episode_set.category_to_scene_annotation_category_id), strict=True))
     by_stem = _group_by_shard(episode_set, content_dir)
     load_order = [ep for stem in sorted(by_stem) for ep in by_stem[stem]]
     if any(a is not b for a, b in zip(load_order, episode_set.episodes, strict=True)):
         logger.warning(
             "%s: episodes not grouped by scene in shard-name order; loading reorders them", split_path
         )
-    stale = [
-        p for p in sorted(content_dir.glob("*.json.gz")) if p.name.removesuffix(".json.gz") not in by_stem
-    ]
+    stale = [p for p in sorted(content_dir.glob("*.json.gz")) if p.name.removesuffix(".json.gz") not in by_stem]
     if stale and not remove_stale_shards:
         names = [p.name for p in stale]
-        raise EpisodeFileError(
-            content_dir, "", f"holds shards of other scenes {names} (remove_stale_shards=True)"
-        )
+        raise EpisodeFileError(content_dir, "", f"holds shards of other scenes {names} (remove_stale_shards=True)")
     shards = []
     for stem, episodes in by_stem.items():
         shard = content_dir / f"{stem}.json.gz"
-        shards.append(
-            _write_json_gz(shard, _shard_json(episodes, shard, {k: dict(v) for k, v in maps.items()}))
-        )
+        shards.append(_write_json_gz(shard, _shard_json(episodes, shard, {k: dict(v) for k, v in maps.items()})))
     for p in stale:
         p.unlink()
         logger.info("removed stale shard %s", p)

@@ -298,6 +298,9 @@ def test_missing_episodes_key(tmp_path: Path) -> None:
         ({"object_category": "piano"}, r"episodes\[3\]\.object_category: unknown category 'piano'"),
         ({"info": {"euclidean_distance": 1.0}}, r"episodes\[3\]\.info\.geodesic_distance: missing key"),
         ({"scene_id": 42}, r"episodes\[3\]\.scene_id: expected str, got int"),
+        ({"start_position": [math.nan, 0.0, 0.0]}, r"episodes\[3\]\.start_position: not finite"),
+        ({"info": {"geodesic_distance": 1.0, "euclidean_distance": "far"}},
+         r"episodes\[3\]\.info\.euclidean_distance: expected float, got str"),
     ],
 )
 def test_bad_episode_field_names_file_and_field(tmp_path: Path, change: dict, message: str) -> None:
@@ -338,3 +341,19 @@ def test_episode_goals_fallback(tmp_path: Path) -> None:
     _write(tmp_path / "val.json.gz", {"episodes": [episode], "category_to_task_category_id": HM3D_CATEGORIES})
     with pytest.raises(EpisodeFileError, match=r"episodes\[0\]\.goals: empty"):
         load_episode_set(tmp_path / "val.json.gz")
+
+
+def test_free_form_info_is_accepted(tmp_path: Path) -> None:
+    """Habitat's `info` is free-form: a null or absent euclidean_distance, and keys of any JSON type."""
+    shard = _read(FIXTURE_DIR / "content" / "TEEsavR23oF.json.gz")
+    shard["episodes"][0]["info"]["euclidean_distance"] = None
+    del shard["episodes"][1]["info"]["euclidean_distance"]
+    shard["episodes"][2]["info"] |= {"difficulty": "hard", "levels": {"start": 0, "goal": [1]}, "note": None}
+    _write(tmp_path / "content" / "TEEsavR23oF.json.gz", shard)
+    _write(tmp_path / "val.json.gz", {"episodes": [], "category_to_task_category_id": HM3D_CATEGORIES})
+    loaded = load_episode_set(tmp_path / "val.json.gz")
+    assert math.isnan(loaded.episodes[0].euclidean_distance_m) and math.isnan(loaded.episodes[1].euclidean_distance_m)
+    assert loaded.episodes[2].info_extra == {"difficulty": "hard", "levels": {"start": 0, "goal": [1]}, "note": None}
+    written = save_episode_set(loaded, tmp_path / "out" / "val.json.gz")
+    info = _read(written[1])["episodes"][0]["info"]
+    assert "euclidean_distance" in info and info["euclidean_distance"] is None  # null, not NaN
