@@ -60,15 +60,39 @@ class SceneGroup:
 
 
 def resolve_scene_path(scene_id: str, scenes_dir: Path | None) -> Path:
-    """An episode's scene file: `scene_id` itself if it exists, else under `scenes_dir`."""
-    direct = Path(scene_id)
-    if direct.exists():
-        return direct
+    """An episode's scene file, looked up as Habitat does, with fallbacks for how data roots are laid out.
+
+    Folders searched, in order: the working directory (`scene_id` as a path); then, under
+    `scenes_dir`, `scene_id` relative to it (Habitat's `scenes_dir`, e.g. `data/scene_datasets`),
+    to its `scene_datasets/` and `data/scene_datasets/` (`scenes_dir` a data root), and the scene's
+    own folder (`00800-TEEsavR23oF/`) one or two levels down, then its bare file name. In each
+    place a `X.basis.glb` is taken as the plain `X.glb` beside it when there is one (Open3D cannot
+    decode basis textures; the plain files carry the same geometry with readable textures).
+    """
+    relative = Path(scene_id)
+    folders = [Path(".")]
     if scenes_dir is not None:
-        for candidate in (scenes_dir / scene_id, scenes_dir / direct.name):
-            if candidate.exists():
-                return candidate
-    raise FileNotFoundError(f"scene {scene_id!r} not found (looked in {scenes_dir or 'the working directory'})")
+        folders += [scenes_dir, scenes_dir / "scene_datasets", scenes_dir / "data" / "scene_datasets"]
+    candidates = [folder / relative for folder in folders]
+    if scenes_dir is not None and relative.parent.name:
+        own = relative.parent.name
+        candidates += [d / relative.name for d in sorted(scenes_dir.glob(f"*/{own}")) + sorted(scenes_dir.glob(f"*/*/{own}"))]
+    if scenes_dir is not None:
+        candidates.append(scenes_dir / relative.name)
+    for candidate in candidates:
+        for path in _plain_first(candidate):
+            if path.is_file():
+                return path
+    searched = ", ".join(str(f) for f in folders)
+    raise FileNotFoundError(f"scene {scene_id!r} not found (looked in {searched}"
+                            f"{' and the scene folders under ' + str(scenes_dir) if scenes_dir else ''})")
+
+
+def _plain_first(path: Path) -> list[Path]:
+    """`X.glb` then `X.basis.glb` for a basis scene file; otherwise the path itself."""
+    if path.name.endswith(".basis.glb"):
+        return [path.with_name(path.name.removesuffix(".basis.glb") + ".glb"), path]
+    return [path]
 
 
 def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
