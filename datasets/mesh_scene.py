@@ -5,8 +5,10 @@ The mesh file gives geometry and colour; the semantics come from, in order of pr
 1. a JSON sidecar (`<stem>.json` next to the mesh, or the `sidecar` argument), validated by
    `scene.read_sidecar` — this is what `scene.save_scene` writes, and
    `load_scene(save_scene(scene, d))` gives back exactly `scene`;
-2. an HM3D-style `<stem>.semantic.txt` (lines `id,RRGGBB,"category",region`): the instance
-   table only — per-triangle ids stay 0, since they live in the `.semantic.glb` colours;
+2. HM3D layout (`datasets/hm3d_semantics.py`): `<stem>.semantic.txt` (lines
+   `id,RRGGBB,"category",region`, or `<X>.semantic.txt` for `X.basis.glb`) gives the instance
+   table, categories and regions (room ids); per-triangle ids come from the colours of
+   `<X>.semantic.glb` beside it (they stay 0 without one);
 3. nothing: all triangles unlabelled (id 0), no rooms, floors, stairs or doors.
 
 Frames: the returned vertices are in the world frame (z up, metres). glTF files are y up by
@@ -31,12 +33,12 @@ Which Open3D reader (Open3D 0.20, checked by tests/test_scene_io.py):
 
 Colours: vertex colours if the file has them; otherwise one colour per triangle sampled
 from its material's texture at the triangle's UV centroid (nearest texel, repeat wrap),
-with vertex colours the mean of their triangles'; otherwise neutral grey.
+with vertex colours the mean of their triangles'; otherwise neutral grey (with a warning when
+the file has textures Open3D cannot decode, such as the basis-compressed ones of `.basis.glb`).
 """
 
 from __future__ import annotations
 
-import csv
 import logging
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -44,7 +46,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from aerrnav.datasets.scene import InstanceInfo, Scene, SceneFileError, read_sidecar
+from aerrnav.datasets.hm3d_semantics import (
+    ids_from_colors,
+    majority_vertex_color,
+    read_semantic_txt,
+    semantic_sibling,
+    transfer_triangle_ids,
+)
+from aerrnav.datasets.scene import Scene, SceneFileError, read_sidecar
 from aerrnav.mapping3d.frames import points_world_from_hab
 from numpy.typing import NDArray
 
@@ -105,27 +114,8 @@ def load_scene(path: str | Path, sidecar: str | Path | None = None, up_axis: UpA
         semantics = read_sidecar(sidecar_path, n_triangles)
         log.info("%s: %d triangles, semantics from %s", mesh_path, n_triangles, sidecar_path.name)
     else:
-        semantics = {"triangle_instance_ids": np.zeros(n_triangles, dtype=np.int32)}
-        semantic_txt = _find_semantic_txt(mesh_path)
-        if semantic_txt is not None:
-            instances, colors_hex = read_semantic_txt(semantic_txt)
-            semantics["instances"] = instances
-            semantics["metadata"] = {
-                "source": mesh_path.name,
-                "up_axis": axis,
-                "semantic_colors_hex": colors_hex,
-            }
-            log.info(
-                "%s: no sidecar; %d instances from %s, per-triangle ids unknown (all 0)",
-                mesh_path, len(instances), semantic_txt.name,
-            )  # fmt: skip
-        else:
-            semantics["metadata"] = {"source": mesh_path.name, "up_axis": axis}
-            log.info(
-                "%s: no sidecar %s; all instance ids 0, no rooms, floors or stairs",
-                mesh_path,
-                sidecar_path.name,
-            )
+        semantics = _hm3d_semantics(mesh_path, axis, vertices_world, raw.triangles)
+    _warn_undecoded_textures(mesh_path, raw)
     return Scene(
         name=mesh_path.stem,
         vertices_world=vertices_world,
@@ -314,40 +304,48 @@ def _rgb8(image: NDArray[Any]) -> NDArray[np.uint8]:
 # ---------------------------------------------------------------- HM3D semantics
 
 
-def _find_semantic_txt(mesh_path: Path) -> Path | None:
-    """`<stem>.semantic.txt`, or `<base>.semantic.txt` for HM3D names like `X.basis.glb`."""
-    base = mesh_path.name.split(".")[0]
-    for name in (f"{mesh_path.stem}.semantic.txt", f"{base}.semantic.txt"):
-        candidate = mesh_path.with_name(name)
-        if candidate.is_file():
-            return candidate
-    return None
+def _hm3d_semantics(mesh_path: Path, axis: Literal["z", "y"], vertices_world: NDArray[np.float64],
+                    triangles: NDArray[np.int32]) -> dict[str, Any]:
+    """Scene keyword arguments from `<X>.semantic.txt` and `<X>.semantic.glb` beside the mesh, if any."""
+    n_triangles = int(triangles.shape[0])
+    semantics: dict[str, Any] = {"triangle_instance_ids": np.zeros(n_triangles, dtype=np.int32),
+                                 "metadata": {"source": mesh_path.name, "up_axis": axis}}
+    semantic_txt = semantic_sibling(mesh_path, ".semantic.txt")
+    if semantic_txt is None:
+        log.info("%s: no sidecar %s; all instance ids 0, no rooms, floors or stairs",
+                 mesh_path, mesh_path.with_suffix(".json").name)
+        return semantics
+    instances, colors_hex = read_semantic_txt(semantic_txt)
+    semantics["instances"] = instances
+    semantics["metadata"]["semantic_colors_hex"] = colors_hex
+    semantic_glb = semantic_sibling(mesh_path, ".semantic.glb")
+    if semantic_glb is None:
+        log.info("%s: no sidecar; %d instances from %s, no .semantic.glb: per-triangle ids unknown (all 0)",
+                 mesh_path, len(instances), semantic_txt.name)
+        return semantics
+    sem = read_raw_mesh(semantic_glb)
+    sem_vertices = points_world_from_hab(sem.vertices) if axis == "y" else sem.vertices  # as the render mesh
+    vertex_colors, triangle_colors = mesh_colors(sem)
+    if triangle_colors is None:
+        triangle_colors = majority_vertex_color(sem.triangles, vertex_colors)
+    sem_ids = ids_from_colors(triangle_colors, colors_hex)
+    ids = transfer_triangle_ids(vertices_world, triangles, sem_vertices, sem.triangles, sem_ids)
+    semantics["triangle_instance_ids"] = ids
+    semantics["metadata"]["semantic_mesh"] = semantic_glb.name
+    labelled = float(np.mean(ids > 0)) if n_triangles else 0.0
+    log.info("%s: no sidecar; %d instances from %s, per-triangle ids from %s (%.0f%% of triangles labelled)",
+             mesh_path, len(instances), semantic_txt.name, semantic_glb.name, 100.0 * labelled)
+    if labelled == 0.0:
+        log.warning("%s: no colour of %s is in %s: every triangle unlabelled", mesh_path, semantic_glb.name,
+                    semantic_txt.name)
+    return semantics
 
 
-def read_semantic_txt(path: Path) -> tuple[dict[int, InstanceInfo], dict[str, str]]:
-    """Parse an HM3D `.semantic.txt`: (instances by id, id -> "RRGGBB" colour of the `.semantic.glb`).
-
-    Lines are `id,RRGGBB,"category",region`; lines not starting with an integer id (the
-    "HM3D Semantic Annotations" header) are skipped. `region` becomes the room id.
-    """
-    instances: dict[int, InstanceInfo] = {}
-    colors_hex: dict[str, str] = {}
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneFileError(f"{path}: unreadable: {err}") from err
-    for line_no, row in enumerate(csv.reader(text.splitlines()), start=1):
-        if not row or not row[0].strip().lstrip("-").isdigit():
-            continue
-        if len(row) != 4:
-            raise SceneFileError(f'{path}: line {line_no}: expected id,RRGGBB,"category",region, got {row!r}')
-        instance_id, color_hex, category, region = (v.strip() for v in row)
-        try:
-            room_id = int(region)
-        except ValueError as err:
-            raise SceneFileError(f"{path}: line {line_no}: region: not an integer: {region!r}") from err
-        instances[int(instance_id)] = InstanceInfo(
-            category.lower(), None, room_id, f"{category}_{instance_id}"
-        )
-        colors_hex[instance_id] = color_hex.upper()
-    return instances, colors_hex
+def _warn_undecoded_textures(mesh_path: Path, raw: RawMesh) -> None:
+    """Say so when a mesh has texture coordinates and materials but no texture could be decoded
+    (HM3D's `.basis.glb` files hold basis-compressed KTX2 textures, which Open3D cannot read)."""
+    if raw.vertex_colors_01 is not None or raw.triangle_uvs is None or not raw.textures:
+        return
+    if all(t is None or t.size == 0 for t in raw.textures):
+        hint = " (basis-compressed? the plain .glb of the same scene is readable)" if ".basis" in mesh_path.name else ""
+        log.warning("%s: no texture could be decoded%s; geometry only, neutral grey colours", mesh_path, hint)

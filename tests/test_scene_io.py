@@ -270,8 +270,8 @@ def test_hm3d_semantic_txt_gives_instance_table(bundle_copy: Path) -> None:
         'HM3D Semantic Annotations\n1,9A6E5F,"wall",0\n2,1F2E3D,"Chair",3\n7,ABCDEF,"tv, monitor",-1\n'
     )
     scene = load_scene(bundle_copy)
-    assert {k: (v.category, v.room_id) for k, v in scene.instances.items()} == {
-        1: ("wall", 0), 2: ("chair", 3), 7: ("tv, monitor", -1),
+    assert {k: (v.category, v.room_id, v.name) for k, v in scene.instances.items()} == {
+        1: ("wall", 0, "wall_1"), 2: ("chair", 3, "Chair_2"), 7: ("tv_monitor", None, "tv, monitor_7"),
     }  # fmt: skip
     assert not scene.triangle_instance_ids.any()
     assert scene.metadata["semantic_colors_hex"] == {"1": "9A6E5F", "2": "1F2E3D", "7": "ABCDEF"}
