@@ -13,6 +13,7 @@ from typing import Protocol
 import numpy as np
 from aerrnav.datasets.env import Action, Observation
 from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.floor_levels import with_floor_relation
 from aerrnav.datasets.goal_distance import GoalDistance
 from aerrnav.datasets.metrics import EpisodeResult, floors_visited, path_length_m, soft_spl, spl, success
 from aerrnav.datasets.simulator import EmbeddedSim
@@ -68,7 +69,12 @@ def _steps(sim: EmbeddedSim, agent: Agent, episode: Episode, goal: GoalDistance,
 
 def run_episode(sim: EmbeddedSim, agent: Agent, episode: Episode, success_distance_m: float,
                 on_step: Callable[[int, Observation, Action], None] | None = None) -> EpisodeRun:
-    """Run one episode to its end; an agent exception ends it with failure "agent_error"."""
+    """Run one episode to its end; an agent exception ends it with failure "agent_error".
+
+    An episode without a floor relation (an official HM3D/MP3D file) gets it from the scene's
+    floors (`floor_levels.with_floor_relation`), so its row counts as inter- or intra-floor.
+    """
+    episode = with_floor_relation(episode, sim.scene, sim.navgraph, sim.config.start_snap_m)
     goal = GoalDistance(sim.navgraph, episode)
     sim.render_images = getattr(agent, "needs_images", True)  # the oracle reads poses only
     try:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from aerrnav.datasets.env import Action, AgentBody, Observation, Pose
 from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.floor_levels import complete_scene_levels
 from aerrnav.datasets.navgraph import NavGraph, NavGraphConfig, build_navgraph
 from aerrnav.datasets.raycast import SceneRaycaster
 from aerrnav.datasets.scene import Scene
@@ -80,6 +81,7 @@ class EmbeddedSim:
         self.raycaster = SceneRaycaster(scene)
         self.navgraph = navgraph or build_navgraph(scene, self.config.body, self.config.navgraph,
                                                    self.raycaster.raycasting)
+        complete_scene_levels(scene, self.navgraph, self.raycaster.raycasting)  # mesh scenes: floors from the graph
         self.K = intrinsics_from_hfov(self.config.width_px, self.config.height_px, self.config.hfov_deg)
         self._seed = seed
         noise = self.config.odometry_noise
