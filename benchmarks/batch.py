@@ -5,10 +5,12 @@ stress run in which every requested episode must end as a row.
     .venv/bin/python benchmarks/batch.py --seed 900 --stress 500    # + 500 randomized episodes, broken ones included
 
 Throughput: generated houses of 2–3 floors, the full AERR agent at 320x240 (the agent
-benchmark's camera), the same episodes three times: `run_batch` with one worker (serial, in
-this process), with `--workers 2` local processes, and as Ray tasks on a local Ray instance
-(`--ray local`). Figures: episodes per hour of each and their ratio to one worker; whether
-the three runs' rows are identical (they must be). Stress: `--stress N` episodes over
+benchmark's camera), the same episodes four times: on one spawned single-threaded worker
+process (`one_process`, what each of two workers is), with `run_batch`'s one worker (serial,
+in this process, its libraries free to use more threads), with `--workers 2` local processes,
+and as Ray tasks on a local Ray instance (`--ray local`). Figures: episodes per hour of each
+and the ratios of two workers and Ray to both kinds of one worker; whether the four runs'
+rows are identical (they must be). Stress: `--stress N` episodes over
 random houses of 1–3 floors with short step budgets, about a tenth of them broken on purpose
 (a start outside the house, a NaN start, a missing scene, a corrupt scene file) run on 2
 workers; figures: rows written, error rows by reason, and whether any exception escaped.
@@ -58,6 +60,19 @@ def rows_of(out: Path) -> dict[str, str]:
     return {json.loads(line)["episode_id"]: line for line in (out / RESULTS_FILE).read_text().splitlines()}
 
 
+def one_worker_process(episodes: list, root: Path, config) -> tuple[float, dict[str, str]]:
+    """The scene groups on one spawned single-threaded worker process (what each of the two workers
+    is): its time (s) and rows, as `run_batch` writes them."""
+    from aerrnav.agent import distribute
+    from aerrnav.agent.batch import _json_line, scene_groups
+
+    t0 = time.perf_counter()
+    groups = scene_groups(episodes, root / "scenes", config, False)
+    outputs = [o for _, group_outputs in distribute.local_pool_outputs(groups, 1) for o in group_outputs]
+    seconds = time.perf_counter() - t0
+    return seconds, {o.result.episode_id: _json_line(o.result) for o in outputs}
+
+
 def throughput(args: argparse.Namespace, root: Path) -> dict:
     from aerrnav.agent.config import RunConfig
     from aerrnav.datasets.simulator import SimConfig
@@ -66,17 +81,21 @@ def throughput(args: argparse.Namespace, root: Path) -> dict:
     episodes = make_world(root, args.seed, args.houses, args.episodes, (2, 3), sim)
     config = RunConfig(agent="aerr", sim=sim)
     backends = {"one_worker": {}, "two_workers": {"workers": 2}, "ray": {"ray_address": "local"}}
-    seconds, rows = {}, {}
+    seconds: dict[str, float] = {}
+    rows: dict[str, dict[str, str]] = {}
+    seconds["one_process"], rows["one_process"] = one_worker_process(episodes, root, config)
     for name, backend in backends.items():
-        seconds[name], summary = timed_run(episodes, root, root / name, config, **backend)
+        seconds[name], _ = timed_run(episodes, root, root / name, config, **backend)
         rows[name] = rows_of(root / name)
-        print(f"{name:12s} {len(episodes)} episodes in {seconds[name]:7.1f} s: "
-              f"{3600 * len(episodes) / seconds[name]:7.1f} episodes/h, SR {summary['sr']:.3f}")
     per_hour = {name: 3600 * len(episodes) / s for name, s in seconds.items()}
-    identical = rows["one_worker"] == rows["two_workers"] == rows["ray"]
-    ratios = {f"{name}_vs_one": per_hour[name] / per_hour["one_worker"] for name in ("two_workers", "ray")}
-    print(f"two workers / one: {ratios['two_workers_vs_one']:.2f}x; Ray / one: {ratios['ray_vs_one']:.2f}x; "
-          f"rows identical: {identical}")
+    for name, s in seconds.items():
+        print(f"{name:12s} {len(episodes)} episodes in {s:7.1f} s: {per_hour[name]:7.1f} episodes/h")
+    identical = rows["one_process"] == rows["one_worker"] == rows["two_workers"] == rows["ray"]
+    ratios = {f"{name}_vs_{base}": per_hour[name] / per_hour[base]
+              for name in ("two_workers", "ray") for base in ("one_worker", "one_process")}
+    print(f"two workers / one: {ratios['two_workers_vs_one_worker']:.2f}x (/ one worker process: "
+          f"{ratios['two_workers_vs_one_process']:.2f}x); Ray / one: {ratios['ray_vs_one_worker']:.2f}x "
+          f"({ratios['ray_vs_one_process']:.2f}x); rows identical: {identical}")
     return {"episodes": len(episodes), **{f"{k}_episodes_per_hour": round(v, 1) for k, v in per_hour.items()},
             **{k: round(v, 3) for k, v in ratios.items()}, "rows_identical": identical}
 
