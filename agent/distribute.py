@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
-import os
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -21,18 +20,11 @@ from aerrnav.agent.scene_group import (
     run_scene_group,
     run_scene_group_list,
 )
+from aerrnav.agent.worker_env import THREAD_VARIABLES, single_threaded_worker
 
 log = logging.getLogger(__name__)
 
 GroupOutputs = tuple[SceneGroup, list[EpisodeOutput]]
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-
-
-def single_threaded_worker() -> None:
-    """A worker's numerical libraries run on one thread, set before they load: with one worker a
-    core, threads of their own only oversubscribe the cores."""
-    for name in THREAD_VARIABLES:
-        os.environ[name] = "1"
 
 
 def _lost(group: SceneGroup, error: BaseException) -> GroupOutputs:

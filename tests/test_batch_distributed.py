@@ -124,3 +124,11 @@ def test_a_ray_cluster_gives_the_local_rows(world, ray_cluster, tmp_path: Path) 
     assert local == on_ray and on_ray["episodes"] == 5
     _same_runs(tmp_path / "local", tmp_path / "ray")
     assert len(list((tmp_path / "ray" / batch.RECORDS_DIR).glob("*.jsonl"))) == 4
+
+
+def test_the_worker_initializer_loads_no_numerical_library() -> None:
+    """Spawned workers unpickle their initializer first: its module must leave numpy unloaded, or the
+    one-thread settings come too late."""
+    code = "import sys, aerrnav.agent.worker_env; print(sorted({'numpy', 'open3d', 'scipy'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -1,0 +1,18 @@
+"""The environment of a batch's local worker processes, set before their numerical libraries load.
+
+This module imports nothing heavy: a spawned worker unpickles its initializer (this module's
+function) first, and only then the task, whose imports load numpy and Open3D.
+"""
+
+from __future__ import annotations
+
+import os
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def single_threaded_worker() -> None:
+    """A worker's numerical libraries run on one thread: with one worker a core, threads of their
+    own only oversubscribe the cores."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
