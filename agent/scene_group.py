@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -177,5 +178,10 @@ def run_scene_group(group: SceneGroup) -> Iterator[EpisodeOutput]:
 
 
 def run_scene_group_list(group: SceneGroup) -> list[EpisodeOutput]:
-    """`run_scene_group` as one list (what a worker process or Ray task returns)."""
+    """`run_scene_group` as one list (what a worker process or Ray task returns). A worker told to
+    run on one thread (`worker_env`) keeps OpenCV's own thread pool to one thread too."""
+    if os.environ.get("OMP_NUM_THREADS") == "1":
+        import cv2
+
+        cv2.setNumThreads(1)
     return list(run_scene_group(group))

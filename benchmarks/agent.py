@@ -33,6 +33,8 @@ from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from aerrnav.agent.worker_env import single_threaded_worker  # light: no numerical library
+
 SPLITS = {  # split -> (first house seed, houses, episodes per house)
     "dev": (200, 9, 12),
     "test": (3000, 15, 8),
@@ -73,17 +75,6 @@ def make_episodes(seed: int, houses: int, per_house: int, share: float, width: i
         n_inter += sum(bool(e.inter_floor) for e in episodes)
         out.append((house_seed, episodes))
     return out
-
-
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-
-
-def single_threaded_worker() -> None:
-    """Workers run their numerical libraries on one thread each, before importing them: with one
-    worker a core, threads of their own only oversubscribe the cores (a 320x240 agent step took
-    70 ms with them and 51 ms without, two workers sharing two cores)."""
-    for name in THREAD_VARIABLES:
-        os.environ[name] = "1"
 
 
 def run_house(job: tuple[int, list, str, int, int, str, str | None]) -> list[dict]:
