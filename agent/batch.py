@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -23,7 +22,6 @@ log = logging.getLogger(__name__)
 RESULTS_FILE = "episodes.jsonl"
 RECORDS_DIR = "records"
 VIDEOS_DIR = "videos"
-TASKS_PER_WORKER = 6  # parallel runs: scene groups are cut into about this many tasks a worker
 
 
 def read_results(path: Path) -> list[EpisodeResult]:
@@ -88,17 +86,6 @@ def scene_groups(episodes: list[Episode], scenes_dir: Path | None, config: RunCo
             for scene_id, group in groupby(ordered, key=lambda e: e.scene_id)]
 
 
-def split_groups(groups: list[SceneGroup], tasks_per_worker: int, workers: int) -> list[SceneGroup]:
-    """Scene groups cut into consecutive pieces so that there are about `tasks_per_worker` tasks a
-    worker: with a few large scenes, one long scene would otherwise set the end of a parallel run.
-    Each piece loads its scene again (a second or two); an episode's result does not depend on the
-    episodes run before it on the same simulator (the simulator reseeds per episode)."""
-    n_episodes = sum(len(g.episodes) for g in groups)
-    size = max(1, n_episodes // max(1, tasks_per_worker * workers))
-    return [dataclasses.replace(g, episodes=g.episodes[k : k + size])
-            for g in groups for k in range(0, len(g.episodes), size)]
-
-
 def _expected_cost(group: SceneGroup) -> float:
     """A scene group's expected run time, in metres of start distance plus a few per episode."""
     return sum((e.geodesic_distance_m if math.isfinite(e.geodesic_distance_m) else 10.0) + 3.0 for e in group.episodes)
@@ -109,7 +96,6 @@ def _outputs(groups: list[SceneGroup], workers: int, ray_address: str | None) ->
     from aerrnav.agent import distribute
 
     if ray_address is not None or workers > 1:
-        groups = split_groups(groups, TASKS_PER_WORKER, max(workers, 2))
         groups = sorted(groups, key=_expected_cost, reverse=True)  # longest first: the workers finish together
     if ray_address is not None:
         finished = distribute.ray_outputs(groups, ray_address)

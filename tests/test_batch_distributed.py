@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from aerrnav.agent import batch, distribute
-from aerrnav.agent.batch import run_batch, scene_groups, split_groups
+from aerrnav.agent.batch import run_batch, scene_groups
 from aerrnav.agent.config import RunConfig
 from aerrnav.datasets.episode_gen import EpisodeGenConfig, generate_episodes
 from aerrnav.datasets.houses import HouseConfig, generate_house
@@ -68,15 +68,6 @@ def test_scene_groups_keep_each_scenes_order(world) -> None:
     for group in groups:
         expected = [e.episode_id for e in reversed(episodes) if e.scene_id == group.scene_id]
         assert [e.episode_id for e in group.episodes] == expected
-
-
-def test_split_groups_cover_every_episode_once_in_order(world) -> None:
-    scenes_dir, episodes = world
-    groups = scene_groups(episodes, scenes_dir, RunConfig(sim=SIM), False)
-    pieces = split_groups(groups, tasks_per_worker=2, workers=2)  # 5 episodes: pieces of one
-    assert len(pieces) == len(episodes)
-    assert [e.episode_id for p in pieces for e in p.episodes] == [e.episode_id for g in groups for e in g.episodes]
-    assert split_groups(groups, tasks_per_worker=1, workers=1) == groups  # one piece a worker: whole groups
 
 
 def test_two_local_workers_give_the_serial_rows(world, tmp_path: Path) -> None:
