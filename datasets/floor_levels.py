@@ -66,15 +66,20 @@ def floor_heights(z_m: NDArray[np.float64], cell_area_m2: float, config: FloorLe
     return sorted(levels)
 
 
-def covered_cells(node_xyz: NDArray[np.float64], raycasting, search_m: float) -> NDArray[np.bool_]:
-    """(N,) whether a ray straight up from each walkable cell hits geometry within `search_m`."""
+def free_height_above_m(points_xyz: NDArray[np.float64], raycasting) -> NDArray[np.float32]:
+    """(N,) distance (m) from 1 cm above each point straight up to the first geometry (inf: none)."""
     import open3d as o3d
 
-    rays = np.zeros((len(node_xyz), 6), np.float32)
-    rays[:, :3] = node_xyz + np.array([0.0, 0.0, 0.01])
+    rays = np.zeros((len(points_xyz), 6), np.float32)
+    rays[:, :3] = points_xyz + np.array([0.0, 0.0, 0.01])
     rays[:, 5] = 1.0
     hits = raycasting.cast_rays(o3d.core.Tensor(rays))  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
-    return hits["t_hit"].numpy() <= search_m
+    return hits["t_hit"].numpy()
+
+
+def covered_cells(node_xyz: NDArray[np.float64], raycasting, search_m: float) -> NDArray[np.bool_]:
+    """(N,) whether a ray straight up from each walkable cell hits geometry within `search_m`."""
+    return free_height_above_m(node_xyz, raycasting) <= search_m
 
 
 def floors_from_navgraph(navgraph: NavGraph, raycasting, config: FloorLevelConfig | None = None) -> list[Floor]:
@@ -94,14 +99,10 @@ def floors_from_navgraph(navgraph: NavGraph, raycasting, config: FloorLevelConfi
 
 def _ceiling_height(navgraph: NavGraph, raycasting, heights: list[float], config: FloorLevelConfig) -> float:
     """Median free height above the cells of a single floor (m), or `min_separation_m` when open."""
-    import open3d as o3d
-
     if not heights:
         return config.min_separation_m
     on_floor = navgraph.node_xyz[np.abs(navgraph.node_xyz[:, 2] - heights[0]) <= config.bin_m]
-    rays = np.zeros((len(on_floor), 6), np.float32)
-    rays[:, :3], rays[:, 5] = on_floor + np.array([0.0, 0.0, 0.01]), 1.0
-    t_hit = raycasting.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()  # type: ignore[call-overload]  # open3d 0.20 stubs: no ndarray overload
+    t_hit = free_height_above_m(on_floor, raycasting)
     t_hit = t_hit[t_hit <= config.ceiling_search_m]
     return float(np.median(t_hit)) if t_hit.size else config.min_separation_m
 
