@@ -102,8 +102,7 @@ def _outputs(groups: list[SceneGroup], workers: int, ray_address: str | None) ->
     elif workers > 1 and len(groups) > 1:
         finished = distribute.local_pool_outputs(groups, workers)
     else:
-        for _, output in distribute.serial_outputs(groups):
-            yield output
+        yield from distribute.serial_outputs(groups)
         return
     for _, outputs in finished:
         yield from outputs

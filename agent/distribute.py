@@ -1,7 +1,7 @@
 """Where a batch's scene groups run: in this process, in local worker processes, or on Ray.
 
-Each backend yields `(group, outputs)` as groups finish, in any order; the batch writes the
-rows. A group whose worker died or raised comes back as error rows (`worker_exception`), so
+The serial backend yields each episode's output as it finishes; the parallel ones yield
+`(group, outputs)` as groups finish, in any order; the batch writes the rows. A group whose worker died or raised comes back as error rows (`worker_exception`), so
 every requested episode still ends as a row. Local workers are spawned fresh and run their
 numerical libraries on one thread each (one worker a core); Ray tasks ask for one CPU each.
 """
@@ -33,11 +33,10 @@ def _lost(group: SceneGroup, error: BaseException) -> GroupOutputs:
     return group, [EpisodeOutput(error_row(e, "worker_exception", group.config)) for e in group.episodes]
 
 
-def serial_outputs(groups: list[SceneGroup]) -> Iterator[tuple[SceneGroup, EpisodeOutput]]:
+def serial_outputs(groups: list[SceneGroup]) -> Iterator[EpisodeOutput]:
     """Episodes one by one in this process, each as it finishes (a kill loses no finished one)."""
     for group in groups:
-        for output in run_scene_group(group):
-            yield group, output
+        yield from run_scene_group(group)
 
 
 def local_pool_outputs(groups: list[SceneGroup], workers: int) -> Iterator[GroupOutputs]:
