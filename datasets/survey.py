@@ -5,7 +5,10 @@ reads ground truth (room polygons, staircases, the walkable graph, the true pose
 is a data generator, not a baseline:
 
 1. `plan_survey_route` orders the targets. Rooms are visited floor by floor, each at the
-   walkable cell inside it nearest to its centroid, in a greedy + 2-opt order that ends
+   walkable cell inside it nearest to its centroid (a scene without a room list, such as
+   a mesh scene, gets coverage viewpoints on each floor instead, `survey_coverage`, and
+   one without a staircase list the staircases its walkable graph joins floors by),
+   in a greedy + 2-opt order that ends
    at the staircase to take next; floors are joined by a depth-first tour over the
    staircases (up first) in which every staircase is walked up once and down once, so
    down-going flights are seen from above. When the estimated length exceeds the step
@@ -37,8 +40,9 @@ from aerrnav.datasets.action_search import plan_actions
 from aerrnav.datasets.env import Action, AgentBody, Observation, Pose
 from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.navgraph import NavGraph
-from aerrnav.datasets.scene import Room, Scene
+from aerrnav.datasets.scene import Floor, Room, Scene
 from aerrnav.datasets.simulator import EmbeddedSim, SimConfig
+from aerrnav.datasets.survey_coverage import floor_coverage_nodes, staircases_from_navgraph
 from aerrnav.mapping3d.frames import wrap_angle_rad
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
@@ -83,18 +87,29 @@ class SurveyConfig(BaseModel):
     astar_heuristic_weight: float = Field(1.5, ge=1.0, description="Weight of the geodesic heuristic in A* (1 = optimal).")
     start_floor: int = Field(0, ge=0, description="Floor index on which `choose_start` draws the start.")
     seed: int = Field(0, description="Seed of the start pose draw and of the spin directions.")
+    coverage_radius_m: float = Field(
+        4.0, gt=0, description="Scenes without a room list: every walkable cell of a floor lies within this geodesic "
+                               "distance (along the floor) of a coverage target, where the walker spins (m).")
+    coverage_refine_iterations: int = Field(
+        4, ge=0, description="Geodesic k-means steps that move the coverage targets off walls (survey_coverage.py).")
+    stair_band_m: float = Field(
+        0.1, gt=0, description="Scenes without a staircase list: cells within this height of a floor level are floor; "
+                               "connected cells between levels that border two floors form a staircase (m).")
+    stair_entry_offset_m: float = Field(
+        0.5, ge=0, description="Such a staircase's entries lie this far off the flight, along the floor (m).")
 
 
 @dataclass(frozen=True)
 class SurveyTarget:
     """One stop of the route: where to go (a walkable node) and what to do there.
 
+    `kind` "area": a coverage viewpoint of a scene without rooms (`room_id` None).
     `spin`: turn in place through `SurveyConfig.spin_turns` turns on arrival.
     `look_down`: on arrival, face the next leg and tilt the camera down (a stair top
     before descending); the camera is levelled at the next target.
     """
 
-    kind: Literal["room", "stair_bottom", "stair_top"]
+    kind: Literal["room", "area", "stair_bottom", "stair_top"]
     node: int
     xyz_world: tuple[float, float, float]
     floor: int
@@ -216,13 +231,18 @@ def _node_at(navgraph: NavGraph, xyz: NDArray[np.float64], max_distance_m: float
     return node if node >= 0 else navgraph.nearest_node(xyz, max_distance_m)
 
 
+_Stair = tuple[int, tuple[int, int], int, int]  # (stair id, (bottom floor, top floor), bottom node, top node)
+
+
 def plan_survey_route(scene: Scene, navgraph: NavGraph, start_xyz: NDArray[np.float64] | tuple[float, float, float],
                       config: SurveyConfig | None = None) -> list[SurveyTarget]:
     """The ordered targets of a survey from `start_xyz` (see the module docstring).
 
     Only rooms and staircases in the start's connected component of the walkable graph
     are used; a room with no walkable cell inside it, or a staircase whose entries are
-    off the graph, is skipped with a log line.
+    off the graph, is skipped with a log line. A scene without rooms gets coverage targets
+    ("area") on every floor, one without staircases those of its walkable graph
+    (`survey_coverage`).
     """
     config = config or SurveyConfig()
     start = np.asarray(start_xyz, float)
@@ -230,30 +250,12 @@ def plan_survey_route(scene: Scene, navgraph: NavGraph, start_xyz: NDArray[np.fl
     if start_node < 0:
         raise SurveyError(f"start {tuple(round(float(v), 3) for v in start)} is not on the walkable graph")
     reachable = navgraph.component == navgraph.component[start_node]
-    floors_z = {f.index: f.z_m for f in scene.floors}
     start_floor = scene.floor_of_height(float(navgraph.node_xyz[start_node, 2]))
-
-    rooms: dict[int, list[SurveyTarget]] = {}
-    for room in scene.rooms:
-        if room.floor not in floors_z:
-            continue
-        node = room_target_node(room, floors_z[room.floor], navgraph, reachable, config.floor_tolerance_m)
-        if node < 0:
-            log.info("survey: room %d (%s, floor %d) has no reachable walkable cell; skipped",
-                     room.room_id, room.room_type, room.floor)
-            continue
-        rooms.setdefault(room.floor, []).append(SurveyTarget(
-            "room", node, _xyz(navgraph, node), room.floor, room.room_id, room.room_type, spin=config.spin_at_rooms))
-
-    # Stair edges: (stair, bottom node, top node) with both ends reachable.
-    stairs: list[tuple[int, tuple[int, int], int, int]] = []
-    for s in scene.stairs:
-        bottom, top = _node_at(navgraph, np.array(s.bottom_entry_xyz)), _node_at(navgraph, np.array(s.top_entry_xyz))
-        if bottom < 0 or top < 0 or not (reachable[bottom] and reachable[top]):
-            log.warning("survey: staircase %d (floors %s) has an entry off the reachable graph; skipped", s.stair_id,
-                        s.floors)
-            continue
-        stairs.append((s.stair_id, s.floors, bottom, top))
+    rooms = (_room_targets(scene, navgraph, reachable, config) if scene.rooms
+             else _area_targets(scene, navgraph, reachable, float(navgraph.node_xyz[start_node, 2]), config))
+    # Stair edges: (stair, (bottom floor, top floor), bottom node, top node) with both ends reachable.
+    stairs = _scene_stairs(scene, navgraph, reachable) if scene.stairs else _graph_stairs(scene, navgraph, reachable,
+                                                                                          config)
 
     # Geodesic distances between every node the route may use.
     key_nodes = sorted({start_node, *(t.node for ts in rooms.values() for t in ts),
@@ -267,14 +269,14 @@ def plan_survey_route(scene: Scene, navgraph: NavGraph, start_xyz: NDArray[np.fl
     used_stairs: set[int] = set()
     seen_floors: set[int] = set()
 
-    def stair_target(stair: tuple[int, tuple[int, int], int, int], end: Literal["stair_bottom", "stair_top"],
+    def stair_target(stair: _Stair, end: Literal["stair_bottom", "stair_top"],
                      look_down: bool) -> SurveyTarget:
         stair_id, floors, bottom, top = stair
         node = bottom if end == "stair_bottom" else top
         floor = floors[0] if end == "stair_bottom" else floors[1]
         return SurveyTarget(end, node, _xyz(navgraph, node), floor, stair_id=stair_id, look_down=look_down)
 
-    def exits_of(floor: int) -> list[tuple[tuple[int, tuple[int, int], int, int], bool]]:
+    def exits_of(floor: int) -> list[tuple[_Stair, bool]]:
         """Unused staircases leaving `floor` as (stair, goes_up), up first."""
         out = [(st, st[1][0] == floor) for st in stairs if st[0] not in used_stairs and floor in st[1]]
         return sorted(out, key=lambda e: (not e[1], e[0][0]))
@@ -309,8 +311,8 @@ def plan_survey_route(scene: Scene, navgraph: NavGraph, start_xyz: NDArray[np.fl
             route.append(stair_target(stair, here, look_down=False))
 
     visit(start_floor, start_node, None)
-    if not any(t.kind == "room" for t in route):
-        raise SurveyError(f"scene {scene.name}: no room is reachable from the start")
+    if not any(t.kind in ("room", "area") for t in route):
+        raise SurveyError(f"scene {scene.name}: no room and no floor cell is reachable from the start")
     legs_m = [float(dist[index[a], index[b]]) for a, b in zip([start_node, *(t.node for t in route)],
                                                                (t.node for t in route), strict=False)]
     estimate = estimate_survey_steps(route, legs_m, config, navgraph.body)
@@ -320,10 +322,71 @@ def plan_survey_route(scene: Scene, navgraph: NavGraph, start_xyz: NDArray[np.fl
         log.info("survey: about %d steps over a budget of %d; hallway spins dropped (now about %d)", estimate,
                  config.max_steps, fitted)
         estimate = fitted
-    log.info("survey route: about %d steps, %.0f m; %d targets (%d rooms, %d stair traversals) over floors %s",
-             estimate, sum(legs_m), len(route),
-             sum(t.kind == "room" for t in route), sum(t.kind != "room" for t in route) // 2, sorted(seen_floors))
+    log.info("survey route: about %d steps, %.0f m; %d targets (%d rooms, %d areas, %d stair traversals) over "
+             "floors %s", estimate, sum(legs_m), len(route), sum(t.kind == "room" for t in route),
+             sum(t.kind == "area" for t in route), sum(t.kind.startswith("stair") for t in route) // 2,
+             sorted(seen_floors))
     return route
+
+
+def _room_targets(scene: Scene, navgraph: NavGraph, reachable: NDArray[np.bool_],
+                  config: SurveyConfig) -> dict[int, list[SurveyTarget]]:
+    """Per floor, a target in each room of the scene's room list that has a reachable walkable cell."""
+    floors_z = {f.index: f.z_m for f in scene.floors}
+    rooms: dict[int, list[SurveyTarget]] = {}
+    for room in scene.rooms:
+        if room.floor not in floors_z:
+            continue
+        node = room_target_node(room, floors_z[room.floor], navgraph, reachable, config.floor_tolerance_m)
+        if node < 0:
+            log.info("survey: room %d (%s, floor %d) has no reachable walkable cell; skipped",
+                     room.room_id, room.room_type, room.floor)
+            continue
+        rooms.setdefault(room.floor, []).append(SurveyTarget(
+            "room", node, _xyz(navgraph, node), room.floor, room.room_id, room.room_type, spin=config.spin_at_rooms))
+    return rooms
+
+
+def _area_targets(scene: Scene, navgraph: NavGraph, reachable: NDArray[np.bool_], start_z_m: float,
+                  config: SurveyConfig) -> dict[int, list[SurveyTarget]]:
+    """Per floor, coverage targets over its reachable walkable cells (a scene without floors: the start's level)."""
+    floors = scene.floors or [Floor(0, start_z_m, 0.0)]
+    clearance = node_clearance_m(navgraph, config.clearance_ref_m)
+    z = navgraph.node_xyz[:, 2]
+    areas: dict[int, list[SurveyTarget]] = {}
+    for floor in floors:
+        nodes = np.flatnonzero(reachable & (np.abs(z - floor.z_m) <= config.floor_tolerance_m))
+        chosen = floor_coverage_nodes(navgraph, nodes, clearance, config.coverage_radius_m,
+                                      config.coverage_refine_iterations)
+        if chosen:
+            areas[floor.index] = [SurveyTarget("area", node, _xyz(navgraph, node), floor.index,
+                                               spin=config.spin_at_rooms) for node in sorted(chosen)]
+    log.info("survey: no room list; coverage targets per floor %s (radius %.1f m)",
+             {f: len(t) for f, t in areas.items()}, config.coverage_radius_m)
+    return areas
+
+
+def _scene_stairs(scene: Scene, navgraph: NavGraph, reachable: NDArray[np.bool_]) -> list[_Stair]:
+    """The scene's staircases whose two entries are on the reachable graph."""
+    stairs: list[_Stair] = []
+    for s in scene.stairs:
+        bottom, top = _node_at(navgraph, np.array(s.bottom_entry_xyz)), _node_at(navgraph, np.array(s.top_entry_xyz))
+        if bottom < 0 or top < 0 or not (reachable[bottom] and reachable[top]):
+            log.warning("survey: staircase %d (floors %s) has an entry off the reachable graph; skipped", s.stair_id,
+                        s.floors)
+            continue
+        stairs.append((s.stair_id, s.floors, bottom, top))
+    return stairs
+
+
+def _graph_stairs(scene: Scene, navgraph: NavGraph, reachable: NDArray[np.bool_], config: SurveyConfig) -> list[_Stair]:
+    """The staircases the reachable walkable graph joins the scene's floors by."""
+    found = staircases_from_navgraph(navgraph, scene.floors, reachable, config.stair_band_m,
+                                     config.stair_entry_offset_m)
+    if found:
+        log.info("survey: no staircase list; %d staircases on the walkable graph: %s", len(found),
+                 [(s.stair_id, s.floors, s.n_cells) for s in found])
+    return [(s.stair_id, s.floors, s.bottom_node, s.top_node) for s in found]
 
 
 _TURNS_PER_M = 0.5  # course corrections of pure pursuit on the 30-degree heading lattice (measured)
