@@ -8,6 +8,7 @@ from typing import Any, Literal, TypeVar
 import yaml
 from aerrnav.agent.perception_noise import PerceptionNoise
 from aerrnav.datasets.episode_gen import EpisodeGenConfig
+from aerrnav.datasets.habitat_env import HabitatConfig
 from aerrnav.datasets.houses import HouseConfig
 from aerrnav.datasets.simulator import SimConfig
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -117,6 +118,17 @@ class PerceptionBackendConfig(BaseModel):
         return self
 
 
+class EnvConfig(BaseModel):
+    """Which simulator runs the episodes: the embedded one, or habitat-sim (datasets/habitat_env.py) when
+    installed. Either way the sensors and body are `sim`'s and the metrics use our navigation graph."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    backend: Literal["embedded", "habitat"] = Field(
+        "embedded", description="embedded: the Open3D raycasting simulator; habitat: habitat-sim (not on PyPI).")
+    habitat: HabitatConfig = Field(default_factory=HabitatConfig, description="habitat-sim settings (backend habitat).")
+
+
 class RunConfig(BaseModel):
     """Everything a batch run depends on."""
 
@@ -137,6 +149,7 @@ class RunConfig(BaseModel):
                     "{strict: true} or {explore: {floor_budget_steps: 0}}; validated when the agent is built.",
     )
     sim: SimConfig = Field(default_factory=SimConfig, description="Simulator settings.")
+    env: EnvConfig = Field(default_factory=EnvConfig, description="Which simulator: embedded or habitat.")
     reasoner: ReasonerBackendConfig = Field(
         default_factory=ReasonerBackendConfig, description="AERR presets: the reasoner's backend."
     )

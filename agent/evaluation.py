@@ -16,7 +16,9 @@ from aerrnav.datasets.episode import Episode
 from aerrnav.datasets.floor_levels import with_floor_relation
 from aerrnav.datasets.goal_distance import GoalDistance
 from aerrnav.datasets.metrics import EpisodeResult, floors_visited, path_length_m, soft_spl, spl, success
-from aerrnav.datasets.simulator import EmbeddedSim
+from aerrnav.datasets.navgraph import NavGraph
+from aerrnav.datasets.scene import Scene
+from aerrnav.datasets.simulator import SimConfig, SimState
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +33,23 @@ class Agent(Protocol):
     def act(self, observation: Observation) -> Action: ...
 
 
+class EvaluatedEnv(Protocol):
+    """The `Env` protocol plus the ground truth the loop's metrics read (`EmbeddedSim`, `HabitatEnv`)."""
+
+    scene: Scene
+    navgraph: NavGraph
+    config: SimConfig
+    state: SimState | None
+    render_images: bool
+
+    def reset(self, episode: Episode) -> Observation: ...
+
+    def step(self, action: Action) -> Observation: ...
+
+    @property
+    def episode_over(self) -> bool: ...
+
+
 @dataclass
 class EpisodeRun:
     """What one episode produced: its metrics, the true trajectory and the actions taken."""
@@ -41,7 +60,7 @@ class EpisodeRun:
     agent_seconds: float
 
 
-def _steps(sim: EmbeddedSim, agent: Agent, episode: Episode, goal: GoalDistance,
+def _steps(sim: EvaluatedEnv, agent: Agent, episode: Episode, goal: GoalDistance,
            on_step: Callable[[int, Observation, Action], None] | None) -> tuple[float, list[int], str | None, float]:
     """Reset, then act and step until the episode is over: the start distance (m), the actions, the
     failure so far ("agent_error" or None) and the agent's compute time (s)."""
@@ -67,7 +86,7 @@ def _steps(sim: EmbeddedSim, agent: Agent, episode: Episode, goal: GoalDistance,
     return start_distance, actions, failure, agent_seconds
 
 
-def run_episode(sim: EmbeddedSim, agent: Agent, episode: Episode, success_distance_m: float,
+def run_episode(sim: EvaluatedEnv, agent: Agent, episode: Episode, success_distance_m: float,
                 on_step: Callable[[int, Observation, Action], None] | None = None) -> EpisodeRun:
     """Run one episode to its end; an agent exception ends it with failure "agent_error".
 

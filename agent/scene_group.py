@@ -19,11 +19,12 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 from aerrnav.agent.config import RunConfig
-from aerrnav.agent.evaluation import Agent, EpisodeRun, run_episode
+from aerrnav.agent.evaluation import Agent, EpisodeRun, EvaluatedEnv, run_episode
 from aerrnav.agent.hf_models import PerceptionModelError
 from aerrnav.agent.oracle import OracleAgent
 from aerrnav.agent.records import StepRecord
 from aerrnav.datasets.episode import Episode
+from aerrnav.datasets.habitat_env import HabitatSimMissingError
 from aerrnav.datasets.metrics import EpisodeResult
 from aerrnav.datasets.simulator import EmbeddedSim, UnreachableStartError
 from numpy.typing import NDArray
@@ -97,7 +98,7 @@ def _plain_first(path: Path) -> list[Path]:
     return [path]
 
 
-def make_agent(config: RunConfig, sim: EmbeddedSim) -> Agent:
+def make_agent(config: RunConfig, sim: EvaluatedEnv) -> Agent:
     if config.agent == "oracle":
         return OracleAgent(sim.navgraph, config.sim.body, config.success_distance_m)
     from aerrnav.agent.factory import make_aerr_agent
@@ -112,8 +113,9 @@ def error_row(episode: Episode, reason: str, config: RunConfig) -> EpisodeResult
                                    episode.geodesic_distance_m, config.success_distance_m, episode.inter_floor)
 
 
-def open_scene(scene_id: str, scenes_dir: Path | None, config: RunConfig) -> EmbeddedSim | str:
-    """The simulator of a scene, or why it cannot be had (logged): scene_missing, scene_unreadable."""
+def open_scene(scene_id: str, scenes_dir: Path | None, config: RunConfig) -> EvaluatedEnv | str:
+    """The simulator of a scene (`config.env.backend`), or why it cannot be had (logged): scene_missing,
+    scene_unreadable. A missing habitat-sim raises: every scene would fail alike."""
     from aerrnav.datasets.mesh_scene import load_scene
 
     try:
@@ -122,7 +124,15 @@ def open_scene(scene_id: str, scenes_dir: Path | None, config: RunConfig) -> Emb
         log.error("%s", err)
         return "scene_missing"
     try:
-        return EmbeddedSim(load_scene(path), config.sim, seed=config.seed)
+        scene = load_scene(path)
+        if config.env.backend == "habitat":
+            from aerrnav.datasets.habitat_env import HabitatEnv, habitat_scene_path
+
+            return HabitatEnv(habitat_scene_path(scene_id, scenes_dir, path), scene, config.sim, config.env.habitat,
+                              seed=config.seed)
+        return EmbeddedSim(scene, config.sim, seed=config.seed)
+    except HabitatSimMissingError:
+        raise
     except (ValueError, OSError) as err:  # SceneFileError and unreadable meshes are ValueErrors
         log.error("%s: %s", path, err)
         return "scene_unreadable"
@@ -131,7 +141,7 @@ def open_scene(scene_id: str, scenes_dir: Path | None, config: RunConfig) -> Emb
         return "scene_unreadable"
 
 
-def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records: bool,
+def run_one(episode: Episode, sim: EvaluatedEnv, config: RunConfig, keep_records: bool,
             video: bool = False) -> EpisodeOutput:
     """One episode on the scene's simulator (filmed with `video`); an error row when it cannot run
     (logged)."""
@@ -156,7 +166,7 @@ def run_one(episode: Episode, sim: EmbeddedSim, config: RunConfig, keep_records:
     return EpisodeOutput(result, run.trajectory_xyz, records, mp4)
 
 
-def _filmed(sim: EmbeddedSim, agent: Agent, episode: Episode, config: RunConfig) -> tuple[EpisodeRun, bytes]:
+def _filmed(sim: EvaluatedEnv, agent: Agent, episode: Episode, config: RunConfig) -> tuple[EpisodeRun, bytes]:
     """The episode run through a `VideoRecorder`, and its MP4's bytes (the batch writes the file,
     so a worker on another machine needs no shared disk)."""
     from aerrnav.agent.video import VideoRecorder

@@ -92,6 +92,18 @@ def yaw_world_from_quat_hab(quat_xyzw_hab: FloatArray) -> float:
     return math.atan2(fwd_world[1], fwd_world[0])
 
 
+def pitch_world_from_quat_hab(quat_xyzw_hab: FloatArray) -> float:
+    """Tilt (rad, positive looks up) of a Habitat camera whose world rotation is `quat_xyzw_hab`.
+
+    The camera looks along its rotated -z axis; the tilt is that axis' elevation above the
+    ground plane (world z up).
+    """
+    x, y, z, w = (float(v) for v in quat_xyzw_hab)
+    fwd_hab = -np.array([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
+    fwd_world = points_world_from_hab(fwd_hab)
+    return math.atan2(fwd_world[2], math.hypot(fwd_world[0], fwd_world[1]))
+
+
 def quat_hab_from_yaw_world(yaw_rad: float) -> list[float]:
     """Habitat quaternion [x, y, z, w] for a world heading `yaw_rad` (inverse of the above)."""
     theta = wrap_angle_rad(yaw_rad - math.pi / 2.0)
