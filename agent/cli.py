@@ -285,7 +285,8 @@ def record(
     width: Annotated[int, typer.Option(min=1, help="Image width (px).")] = 640,
     height: Annotated[int, typer.Option(min=1, help="Image height (px).")] = 480,
 ) -> None:
-    """Record a whole-house survey (every room, up and down every staircase) from the simulator."""
+    """Record a whole-house survey (every room, or coverage viewpoints on a mesh without rooms; up and down
+    every staircase) from the simulator."""
     from aerrnav.agent.record import record_sequence
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.mesh_scene import load_scene

@@ -195,3 +195,25 @@ def test_cli_record_on_a_bare_mesh(hm3d_glb: Path, tmp_path: Path) -> None:
     assert "Traceback" not in result.output and "error" not in result.output
     assert "26 frames" in result.output
     assert (out / "rgb.txt").is_file()
+
+
+def test_cli_record_and_map_of_a_bare_mesh_give_both_floors_and_the_whole_staircase(
+        house: Scene, hm3d_glb: Path, tmp_path: Path) -> None:
+    """Issue 18's acceptance on the tiny scene: `record` + `map` on a mesh without any lists (about 30 s)."""
+    bare = tmp_path / "bare" / "house.glb"
+    bare.parent.mkdir()
+    shutil.copy(hm3d_glb, bare)
+    runner, seq, out = CliRunner(), tmp_path / "seq", tmp_path / "map"
+    result = runner.invoke(app, ["record", "--scene", str(bare), "--out", str(seq), "--steps", "1500",
+                                 "--width", "160", "--height", "120"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["map", str(seq), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    floors = json.loads((out / "floors.json").read_text())
+    assert [round(f["z_m"], 1) for f in floors] == [round(f.z_m, 1) for f in house.floors]
+    (mapped,) = json.loads((out / "stairs.json").read_text())
+    (true_stair,) = house.stairs
+    assert (mapped["lower_floor_id"], mapped["upper_floor_id"]) == (0, 1)
+    assert np.linalg.norm(np.subtract(mapped["bottom_entry_xyz_m"], true_stair.bottom_entry_xyz)) < 0.5
+    assert np.linalg.norm(np.subtract(mapped["top_entry_xyz_m"], true_stair.top_entry_xyz)) < 0.5
+    assert mapped["n_treads"] >= true_stair.n_risers - 2
