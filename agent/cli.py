@@ -284,10 +284,14 @@ def record(
     steps: Annotated[int, typer.Option(min=1, help="Step budget of the survey.")] = 1500,
     width: Annotated[int, typer.Option(min=1, help="Image width (px).")] = 640,
     height: Annotated[int, typer.Option(min=1, help="Image height (px).")] = 480,
+    depth_noise: Annotated[bool, typer.Option(
+        help="Kinect-like depth errors (noise growing with depth, holes at edges, quantisation; "
+             "datasets/depth_noise.py defaults).")] = False,
 ) -> None:
     """Record a whole-house survey (every room, or coverage viewpoints on a mesh without rooms; up and down
     every staircase) from the simulator."""
     from aerrnav.agent.record import record_sequence
+    from aerrnav.datasets.depth_noise import DepthNoise
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.mesh_scene import load_scene
     from aerrnav.datasets.simulator import SimConfig
@@ -295,7 +299,8 @@ def record(
 
     loaded = load_scene(scene) if scene else generate_house(seed, HouseConfig(n_floors=_floor_range(floors)))
     try:
-        recorded = record_sequence(loaded, out, SimConfig(width_px=width, height_px=height),
+        sim = SimConfig(width_px=width, height_px=height, depth_noise=DepthNoise(enabled=depth_noise))
+        recorded = record_sequence(loaded, out, sim,
                                    SurveyConfig(max_steps=steps, seed=seed), seed)
     except FileExistsError as error:
         _fail(str(error))
@@ -311,6 +316,9 @@ def map_command(
                                "without poses), model (frame-to-model against a TSDF) or kiss_icp.")] = None,
     limit: Annotated[Optional[int], typer.Option(min=1, help="Map only the first N frames.")] = None,  # noqa: UP045
     config: ConfigOpt = None,
+    loop_closure: Annotated[bool, typer.Option(
+        help="With odometry: detect revisits and optimise a pose graph (mapping3d/loop_closure.py), then "
+             "fuse the frames at the optimised poses.")] = False,
 ) -> None:
     """Map an RGB-D sequence: TSDF mesh and cloud, floors, stairs, doors, per-floor layers, trajectory."""
     from aerrnav.agent.config import load_config, save_config
@@ -325,9 +333,17 @@ def map_command(
         mapper_config = mapper_config.model_copy(update={"camera_height_m": None})
     out.mkdir(parents=True, exist_ok=True)
     save_config(mapper_config, out / "mapper_config.yaml")
+    loop_config = None
+    if loop_closure:
+        from aerrnav.mapping3d.loop_closure import LoopClosureConfig
+
+        loop_config = LoopClosureConfig()
+        save_config(loop_config, out / "loop_closure_config.yaml")
     run = map_sequence(sequence, out, mapper_config, odometry=odometry,  # checked above
-                       show_progress=sys.stderr.isatty(), limit=limit)
+                       show_progress=sys.stderr.isatty(), limit=limit, loop_closure=loop_config)
     ate = f", {run.odometry} odometry ATE {run.ate_rmse_m:.3f} m" if run.ate_rmse_m is not None else ""
+    if run.loops_found is not None:
+        ate += f", {run.loops_kept} of {run.loops_found} loops kept"
     typer.echo(f"{run.frames_used}/{run.frames} frames: {run.floors} floors, {run.stairs} stairs, {run.doors} doors{ate}")
     typer.echo(f"map in {out.resolve()}")
 

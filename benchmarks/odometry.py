@@ -2,10 +2,11 @@
 on one recorded whole-house survey, against the ground-truth-pose map of the same sequence.
 
     nice -n 15 .venv/bin/python benchmarks/odometry.py --seed 3 --floors 2 --frames 600
+    nice -n 15 .venv/bin/python benchmarks/odometry.py --frames 300 --methods rgbd,rgbd+loops
 
 Records (or, with --sequence, reads) a survey of a generated house at 320x240 (as
 `aerr-nav record`; with --depth-noise, through the simulator's Kinect-like depth model), maps it once with the recorded poses and once per method with none (as
-`aerr-nav map --odometry METHOD`), and reports per method: ATE RMSE (SE(3)-aligned, no
+`aerr-nav map --odometry METHOD`; `METHOD+loops` as `... --loop-closure`), and reports per method: ATE RMSE (SE(3)-aligned, no
 scale), RPE over one frame (translation, rotation), odometry time per frame (wall and CPU
 time of all threads) and frames per second, floors and stairs found against the ground-truth map, and ratios to kiss-icp
 measured in the same run. The last printed line is one JSON object with the figures.
@@ -40,16 +41,22 @@ def record(path: Path, seed: int, floors: int, frames: int, width_px: int, heigh
 
 
 def map_once(sequence: Path, out: Path, method: str | None, frames: int) -> dict[str, object]:
-    """Map the sequence with the recorded poses (method None) or with `method`; the figures."""
+    """Map the sequence with the recorded poses (method None) or with `method` (`NAME+loops`:
+    with loop closure, as `aerr-nav map --odometry NAME --loop-closure`); the figures."""
     from aerrnav.mapping3d.batch_map import map_sequence
+    from aerrnav.mapping3d.loop_closure import LoopClosureConfig
     from aerrnav.mapping3d.mapper import MapperConfig
 
     config = MapperConfig() if method is None else MapperConfig(camera_height_m=None)  # as `aerr-nav map`
+    odometry, _, suffix = (method or "").partition("+")
+    loops = LoopClosureConfig() if suffix == "loops" else None
     t0 = time.perf_counter()
-    run = map_sequence(sequence, out, config, odometry=method, limit=frames)  # type: ignore[arg-type]
+    run = map_sequence(sequence, out, config, odometry=odometry or None, limit=frames,
+                       loop_closure=loops)
     wall_s = time.perf_counter() - t0
     per_frame = run.odometry_s_per_frame
     return {"method": method or "ground_truth", "frames": run.frames, "floors": run.floors, "stairs": run.stairs,
+            "loops_found": run.loops_found, "loops_kept": run.loops_kept,
             "ate_rmse_m": run.ate_rmse_m, "rpe_trans_rmse_m": run.rpe_trans_rmse_m,
             "rpe_rot_rmse_deg": run.rpe_rot_rmse_deg, "odometry_ms_per_frame": per_frame and 1000.0 * per_frame,
             "odometry_fps": per_frame and 1.0 / per_frame,
@@ -75,7 +82,8 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=240, help="Image height (px).")
     parser.add_argument("--depth-noise", action="store_true", help="Record with the Kinect-like depth noise on.")
     parser.add_argument("--sequence", type=Path, default=None, help="Use this recorded sequence instead.")
-    parser.add_argument("--methods", default=",".join(METHODS), help="Comma-separated odometry methods.")
+    parser.add_argument("--methods", default=",".join(METHODS),
+                        help="Comma-separated odometry methods; NAME+loops adds loop closure (e.g. rgbd+loops).")
     parser.add_argument("--out", type=Path, default=Path("out/bench/odometry"), help="Output folder.")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

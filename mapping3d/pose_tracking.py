@@ -11,16 +11,22 @@ Methods (`OdometryMethod`; figures in docs/BENCHMARKS.md, "Odometry (issue 19)")
 - `kiss_icp`: KISS-ICP point-to-map ICP (odometry.py) configured for a narrow-FOV depth
   camera; the coarse motion search gives it the seed a motion prior would, and its gate is
   then relative to that seed.
+
+Any of them can be wrapped in a `LoopClosingTracker` (`make_tracker(..., loop_closure=...)`):
+revisits found by registering fragments of frames, and an Open3D pose graph (loop_closure.py).
 """
 
 from __future__ import annotations
 
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 from aerrnav.mapping3d.motion_search import MotionSearchConfig, search_motion
 from aerrnav.mapping3d.odometry import DepthOdometry, OdometryConfig
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from aerrnav.mapping3d.loop_closure import LoopClosureConfig
 
 FloatArray = NDArray[np.float64]
 
@@ -60,7 +66,35 @@ class SeededKissIcp:
         return self.odometry.register(depth_m, K, seed)
 
 
-def make_tracker(method: OdometryMethod, initial_T_world_cam: FloatArray | None = None) -> PoseTracker:
+class LoopClosingTracker:
+    """A `PoseTracker` whose odometry is corrected by loop closure (loop_closure.py).
+
+    `register` returns each frame's pose as corrected so far; `finish` returns every frame's
+    pose after the last optimisation, which is what a map should be built from."""
+
+    def __init__(self, odometry: PoseTracker, config: LoopClosureConfig | None = None) -> None:
+        from aerrnav.mapping3d.loop_closure import LoopClosure
+
+        self.odometry = odometry
+        self.loops = LoopClosure(config)
+
+    def register(self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating], K: FloatArray) -> FloatArray:
+        return self.loops.add_frame(depth_m, K, self.odometry.register(rgb, depth_m, K))
+
+    def finish(self) -> FloatArray:
+        """(N, 4, 4) every registered frame's pose after the final pose-graph optimisation."""
+        return self.loops.finish()
+
+
+def make_tracker(method: OdometryMethod, initial_T_world_cam: FloatArray | None = None,
+                 loop_closure: LoopClosureConfig | None = None) -> PoseTracker:
+    """The tracker of `method` with its default config, starting at `initial_T_world_cam`, wrapped
+    in a `LoopClosingTracker` when `loop_closure` is given."""
+    tracker = _odometry_tracker(method, initial_T_world_cam)
+    return tracker if loop_closure is None else LoopClosingTracker(tracker, loop_closure)
+
+
+def _odometry_tracker(method: OdometryMethod, initial_T_world_cam: FloatArray | None) -> PoseTracker:
     """The tracker of `method` with its default config, starting at `initial_T_world_cam`."""
     if method == "rgbd":
         from aerrnav.mapping3d.rgbd_odometry import RgbdOdometry
@@ -79,6 +113,7 @@ __all__ = [
     "DEFAULT_ODOMETRY",
     "NARROW_FOV_KISS",
     "ODOMETRY_METHODS",
+    "LoopClosingTracker",
     "OdometryMethod",
     "PoseTracker",
     "SeededKissIcp",
