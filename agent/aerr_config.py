@@ -189,6 +189,13 @@ class ReminisceConfig(_Section):
     reopen_min_steps_left: int = Field(
         default=60, ge=0, description="Reopen only while this many steps remain (60 steps reach 15 m)."
     )
+    rearm_floor_budget: bool = Field(
+        default=True,
+        description="Beyond the paper. When the floor budget's errand finds no staircase that works and the "
+                    "agent explores its floor on, the floor is no longer counted as left, so the budget fires "
+                    "again once another staircase or stair sighting is known: addresses a flight mapped after "
+                    "the errand that is never climbed while frontiers remain.",
+    )
 
 
 class StairVisitConfig(_Section):

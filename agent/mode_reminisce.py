@@ -211,6 +211,8 @@ class ReminisceMode:
             return act(Action.TURN_LEFT)
         if self.handoff.floor_budget_spent:  # the floor was left early and no staircase worked: explore it on
             self.handoff.floor_budget_spent = False
+            if self.config.reminisce.rearm_floor_budget and ctx.floor_id is not None:
+                self.ledger.left_early.discard(ctx.floor_id)
             if open_frontiers(ctx, self.config, self.ledger):
                 return emit(Event.NEW_FRONTIERS)
         if self._reopen(ctx):

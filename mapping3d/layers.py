@@ -42,6 +42,12 @@ class LayerConfig(BaseModel):
                     "tread 0.15–0.2 m down) was seen through a hole in the floor: a stairwell going down.",
     )
     min_drop_points: int = Field(default=3, ge=1, description="Rays through a cell that make it a drop (hole) cell.")
+    drop_needs_return_below: bool = Field(
+        default=True,
+        description="A ray with no return counts as passing through a hole only when its image column returned "
+                    "something below it: addresses objects nearer than the sensor's minimum range (no return "
+                    "either) read as holes that wall the agent in.",
+    )
     sweep_rays: int = Field(default=120, ge=8, description="Rays of the explored-area view-cone sweep.")
     sweep_range_m: float = Field(default=5.0, gt=0, description="Reach of the sweep (m), the depth sensor's range.")
 

@@ -148,7 +148,8 @@ class Mapper:
             unknown_depth = frame.depth_m.copy()  # 0 = no return; NaN/inf input stays unknown
             unknown_depth[frame.nonfinite] = np.nan
             crossings, no_return = floor_crossings_xy(unknown_depth, np.asarray(K, float), T, stride, layers.z_m,
-                                                      c.max_depth_m, c.layers.drop_depth_m)
+                                                      c.max_depth_m, c.layers.drop_depth_m,
+                                                      need_return_below=c.layers.drop_needs_return_below)
             layers.add_drop_crossings(T[:2, 3], crossings, no_return)
             layers.sweep_view(T[:2, 3], yaw, hfov_rad_from_K(np.asarray(K, float), frame.depth_m.shape[1]))
         clock.lap("layers")

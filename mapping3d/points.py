@@ -43,7 +43,8 @@ def backproject_depth(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_wo
 
 def floor_crossings_xy(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_world_cam: NDArray[np.float64],
                        stride_px: int, floor_z_m: float, max_depth_m: float,
-                       below_m: float, near_return_m: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+                       below_m: float, near_return_m: float = 1.0,
+                       need_return_below: bool = True) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """World xy (N, 2) where camera rays went down through the plane z = floor_z_m, and whether
     each ray had no return (N,).
 
@@ -54,7 +55,10 @@ def floor_crossings_xy(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_w
     means "nearer than the sensor's minimum" (0.5 m in Habitat): callers check that nothing
     stood between the camera and a no-return crossing. No-return pixels within two strided
     pixels of a return nearer than `near_return_m`, or with no return farther than their
-    crossing above them in their column, are left out for the same reason.
+    crossing above them in their column, are left out for the same reason; with
+    `need_return_below`, so are those with no return at all below them in their column (an
+    object nearer than the minimum range fills the bottom of the view: the floor in front of a
+    hole, seen from 1.2 m out by a level camera, would have returned).
     """
     depth = depth_m[::stride_px, ::stride_px].astype(np.float64)
     rays = strided_rays_cam(depth_m.shape, K, stride_px) @ T_world_cam[:3, :3].T  # planar depth is the ray parameter
@@ -71,6 +75,10 @@ def floor_crossings_xy(depth_m: NDArray[np.float32], K: NDArray[np.float64], T_w
     valid = np.where(np.isfinite(depth), depth, 0.0)
     farthest_above = np.vstack([np.zeros((1, depth.shape[1])), np.maximum.accumulate(valid, axis=0)[:-1]])
     open_view = (depth == 0) & ~beside_near & (farthest_above > d_cross)
+    if need_return_below:
+        returned = valid > 0
+        any_below = np.flipud(np.logical_or.accumulate(np.flipud(returned), axis=0))
+        open_view &= np.vstack([any_below[1:], np.zeros((1, depth.shape[1]), bool)])
     through = np.isfinite(depth) & (d_cross > 0) & (d_cross <= max_depth_m) & (
         open_view | (return_z < floor_z_m - below_m))
     return c[None, :2] + d_cross[through][:, None] * rays[..., :2][through], depth[through] == 0

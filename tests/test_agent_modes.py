@@ -108,6 +108,34 @@ def test_floor_budget_sends_the_agent_to_known_stairs(world) -> None:
     _covers(Mode.EXPLORE, Event.FLOOR_BUDGET_SPENT)
 
 
+@pytest.mark.parametrize("rearm", [True, False])
+def test_a_failed_floor_budget_errand_rearms_the_budget(world, rearm: bool) -> None:
+    agent, obs = warmed_agent(world, steps=14)
+    ctx = context(agent, obs)
+    p = agent.parts
+    explore, reminisce = p.modes[Mode.EXPLORE], p.modes[Mode.REMINISCE]
+    if not rearm:
+        section = reminisce.config.reminisce.model_copy(update={"rearm_floor_budget": False})
+        reminisce.config = reminisce.config.model_copy(update={"reminisce": section})
+    explore.enter(ctx)
+    p.ledger.explore_steps[ctx.floor_id] = agent.config.explore.floor_budget_steps
+    p.sightings.cells.clear()
+    first = stair_at(ctx.xy + np.array([2.0, 0.0]), ctx.floor_id, None)
+    p.mapper.stairs = [first]
+    assert explore.step(ctx) == emit(Event.FLOOR_BUDGET_SPENT)
+    reminisce.enter(ctx)
+    reminisce.step(ctx)
+    assert ctx.floor_id in p.ledger.left_early, "the errand leaves the floor early"
+    p.ledger.failed_stairs.append((float(first.center_xy_m[0]), float(first.center_xy_m[1])))
+    reminisce.state.queue = []  # the errand's visits are done: none worked
+    assert reminisce.step(ctx) == emit(Event.NEW_FRONTIERS), "frontiers remain: the floor is explored on"
+    assert (ctx.floor_id in p.ledger.left_early) is not rearm
+    explore.enter(ctx)
+    p.mapper.stairs = [first, stair_at(ctx.xy + np.array([-2.0, 0.0]), ctx.floor_id, None)]  # mapped later
+    fired = explore.step(ctx) == emit(Event.FLOOR_BUDGET_SPENT)
+    assert fired is rearm, "the budget fires again for the staircase found after the errand"
+
+
 def test_the_floor_budget_keeps_the_agent_on_its_floor_near_the_end(world) -> None:
     agent, obs = warmed_agent(world, steps=14)
     ctx = context(agent, obs)

@@ -26,6 +26,12 @@ def _rays_world(K, T):
     return rays
 
 
+def _floor_depth(K, T) -> np.ndarray:
+    """Planar depth (m) of the plane z = 0 per pixel (0 where a ray does not go down)."""
+    rays = _rays_world(K, T)
+    return np.where(rays[..., 2] < 0, -T[2, 3] / np.minimum(rays[..., 2], -1e-9), 0.0).astype(np.float32)
+
+
 def test_rays_through_a_hole_cross_where_the_floor_is_missing() -> None:
     K, T = _camera()
     rays = _rays_world(K, T)
@@ -54,6 +60,7 @@ def test_no_return_beside_a_near_return_is_not_a_hole() -> None:
     depth = np.zeros((H, W), np.float32)
     assert len(floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)[0]) == 0, "nothing seen past the floor: no evidence"
     depth[:2, :] = 4.9  # the top rows see a far wall: the view runs on past the floor
+    depth[-2:, :] = _floor_depth(K, T)[-2:, :]  # the bottom rows see the floor in front of the hole
     depth[:, : W // 2] = 0.6  # a wall filling the left half, just beyond the minimum range
     xy, _ = floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)
     assert len(xy) > 0 and (xy[:, 1] < 0).all(), "only the right half, away from the wall, counts"
@@ -63,6 +70,20 @@ def test_no_return_beside_a_near_return_is_not_a_hole() -> None:
     xy_all, no_return = floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)
     layers.add_drop_crossings(T[:2, 3], xy_all, no_return)
     assert not layers.drops.any(), "no-return rays that would have crossed a mapped wall are not counted"
+
+
+def test_no_return_with_nothing_returned_below_is_not_a_hole() -> None:
+    """An object nearer than the minimum range fills the bottom of the view (no return there
+    either): the no-return rays above it are no evidence of a hole."""
+    K, T = _camera()
+    depth = np.zeros((H, W), np.float32)
+    depth[:2, :] = 4.9  # a far wall above the near object
+    assert len(floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)[0]) == 0
+    xy, no_return = floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12, need_return_below=False)
+    assert len(xy) > 0 and no_return.all(), "the switch off: the old reading, a hole"
+    depth[-2:, W // 2:] = _floor_depth(K, T)[-2:, W // 2:]  # the right half's bottom rows see the floor
+    xy, _ = floor_crossings_xy(depth, K, T, 1, 0.0, 5.0, 0.12)
+    assert len(xy) > 0 and (xy[:, 1] < 0).all(), "only columns with a return below count"
 
 
 def test_drop_cells_block_paths_but_not_stairs() -> None:
