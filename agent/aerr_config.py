@@ -282,6 +282,12 @@ class NavigateConfig(_Section):
                     "camera that detected it, while such a cell is walkable: addresses approaching an object "
                     "against a wall from the unmapped side behind the wall.",
     )
+    stop_needs_clear_line: bool = Field(
+        default=True,
+        description="Beyond the paper. STOP within stop_radius_m only where the line to the target's nearest point "
+                    "crosses no mapped obstacle: addresses a STOP beside the target on the far side of a wall, "
+                    "passed on the way to the approach cell.",
+    )
     max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
     keep_approach_steps: int = Field(default=4, ge=1, description="Steps the chosen approach cell is kept.")
     reach_m: float = Field(

@@ -91,13 +91,21 @@ def nearest_in_sight(layers: FloorLayers, target: TargetCandidate, distance_m: N
     """The cell of least finite `distance_m` (a window at `origin_ij`) whose straight line to the
     object's nearest point crosses no obstacle but the object's own cells (a view point sees its
     object; one behind a wall does not), and True; the least-distance cell and False if none does."""
-    width = layers.frame.shape[1]
-    oi, oj, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
-    object_cells = np.unique(oi[inside] * width + oj[inside])
     finite = np.flatnonzero(np.isfinite(distance_m))
     order = finite[np.argsort(distance_m.ravel()[finite], kind="stable")]
     cells = np.column_stack(np.unravel_index(order, distance_m.shape)) + np.array(origin_ij)
     xy = layers.frame.xy_from_ij(cells[:, 0], cells[:, 1]).reshape(-1, 2)
+    clear = clear_lines(layers, target, xy)
+    return (xy[int(np.argmax(clear))], True) if clear.any() else (xy[0], False)
+
+
+def clear_lines(layers: FloorLayers, target: TargetCandidate, xy: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Per point of `xy` (N, 2; world m): whether its straight line to the object's nearest point
+    crosses no obstacle cell but the object's own."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    width = layers.frame.shape[1]
+    oi, oj, inside = layers.frame.ij_from_xy(target.points_world[:, :2])
+    object_cells = np.unique(oi[inside] * width + oj[inside])
     points = target.points_world[:, :2]
     nearest = points[cKDTree(points).query(xy)[1]]  # cells × points distances would not fit a big object
     steps = max(2, int(np.ceil(np.linalg.norm(nearest - xy, axis=1).max() / (0.5 * layers.frame.cell_m))) + 1)
@@ -107,5 +115,4 @@ def nearest_in_sight(layers: FloorLayers, target: TargetCandidate, distance_m: N
     hit = np.zeros(len(samples), bool)  # an obstacle cell that is not the object's
     hit[ok] = ((layers.obstacle_counts[si[ok], sj[ok]] >= layers.config.min_obstacle_points)
                & ~np.isin(si[ok] * width + sj[ok], object_cells))
-    clear = ~hit.reshape(len(xy), steps).any(axis=1)
-    return (xy[int(np.argmax(clear))], True) if clear.any() else (xy[0], False)
+    return np.logical_not(hit.reshape(len(xy), steps).any(axis=1))

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
-from aerrnav.agent.approach import approach_goal, nearest_point
+from aerrnav.agent.approach import approach_goal, clear_lines, nearest_point
 from aerrnav.agent.modes import Act, Event, act, emit
 from aerrnav.agent.motion import Motion
 from aerrnav.agent.step_context import StepContext
@@ -54,7 +54,7 @@ class NavigateMode:
             return emit(Event.TARGET_REJECTED)
         s.steps += 1
         ctx.frontier_xy = (float(target.center_xyz[0]), float(target.center_xyz[1]))
-        if target.distance_xy_m(ctx.xy) <= c.stop_radius_m and target.faces(ctx.xy, c.approach_side_max_deg)[0]:
+        if self._within_reach(ctx, target):
             return emit(Event.REACHED)
         if s.steps > c.max_steps:
             return self._reject(target)
@@ -72,6 +72,13 @@ class NavigateMode:
         if target.distance_xy_m(ctx.xy) <= c.reach_m:  # as close as the map lets it get
             return emit(Event.REACHED)
         return self._no_way(ctx, target)
+
+    def _within_reach(self, ctx: StepContext, target: TargetCandidate) -> bool:
+        """Within STOP reach, on a side it was seen from, and (`stop_needs_clear_line`) in sight on the map."""
+        c = self.config.navigate
+        if target.distance_xy_m(ctx.xy) > c.stop_radius_m or not target.faces(ctx.xy, c.approach_side_max_deg)[0]:
+            return False
+        return not c.stop_needs_clear_line or ctx.layers is None or bool(clear_lines(ctx.layers, target, ctx.xy)[0])
 
     def _no_way(self, ctx: StepContext, target: TargetCandidate) -> Act:
         """No way to the target now: set aside (`NavigateConfig.unreachable_retries`), else rejected."""

@@ -518,6 +518,35 @@ def test_a_target_is_stopped_at_only_from_the_side_it_was_seen_from(world) -> No
     assert navigate.step(ctx) == emit(Event.REACHED)
 
 
+@pytest.mark.parametrize("clear_line", [True, False])
+def test_no_stop_beside_the_target_through_a_mapped_wall(world, clear_line: bool) -> None:
+    """A sofa seen through a doorway: 0.63 m from it, on the side it was seen from, but a mapped wall
+    stands between; with `stop_needs_clear_line` the agent walks on instead of stopping."""
+    from aerrnav.agent.targets import TargetCandidate
+
+    agent, obs = warmed_agent(world)
+    layers = empty_layers()
+    layers.explored[:] = True
+    layers.obstacle_counts[:, 100] = 5  # a wall across y = 5.0 m ...
+    layers.obstacle_counts[100:106, 100] = 0  # ... with a doorway at x 5.0–5.3 m
+    layers.obstacle_counts[98:112, 106] = 5  # the sofa
+    sofa = TargetCandidate(0, "sofa", np.array([[4.9, 5.3, 0.4], [5.5, 5.3, 0.4]]), 0, seen_from_xy=[(4.8, 4.0)])
+    sofa.views = {1, 2, 3}
+    agent.parts.targets.candidates.append(sofa)
+    navigate = agent.parts.modes[Mode.NAVIGATE]
+    if not clear_line:
+        section = navigate.config.navigate.model_copy(update={"stop_needs_clear_line": False})
+        navigate.config = navigate.config.model_copy(update={"navigate": section})
+    navigate.state.target = sofa
+    ctx = synthetic_context(obs, layers, (4.6, 4.75))
+    assert agent.parts.targets.is_confirmed(sofa) and sofa.distance_xy_m(ctx.xy) < navigate.config.navigate.stop_radius_m
+    answer = navigate.step(ctx)
+    if clear_line:
+        assert answer.event is None and answer.action is not None, "behind the wall: walk on to the doorway"
+    else:
+        assert answer == emit(Event.REACHED)
+
+
 def test_without_reminiscing_exploration_changes_floors_by_a_stair_frontier(world, monkeypatch) -> None:
     agent, obs = warmed_agent(world, "exp", steps=14)
     ctx = context(agent, obs)
