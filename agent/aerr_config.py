@@ -112,6 +112,13 @@ class ExploreConfig(_Section):
                     "to the stairs, the climb and the look around on arrival take 60–100 steps. Addresses leaving a "
                     "floor too late to search the next.",
     )
+    floor_budget_share_of_steps_left: float | None = Field(
+        default=0.5, gt=0, le=1,
+        description="Beyond the paper. A floor's budget is at most this share of the steps left after its first "
+                    "exploration step, less floor_change_min_steps_left (None: floor_budget_steps on every "
+                    "floor): addresses a floor reached late (the middle one of three, the target two floors "
+                    "from the start) whose full budget ends after the last floor change could start.",
+    )
     stair_frontiers: bool = Field(
         default=True,
         description="With reminiscing off, EXPLORE walks to a stair frontier (F_stair, paper Sec. 3.3) once the "

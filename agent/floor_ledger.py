@@ -25,6 +25,7 @@ class FloorLedger:
     """What the agent knows of its progress on each floor."""
 
     explore_steps: dict[int, int] = field(default_factory=dict)  # floor -> steps spent in EXPLORE
+    first_explore_step: dict[int, int] = field(default_factory=dict)  # floor -> episode step of its first EXPLORE step
     explored: set[int] = field(default_factory=set)  # floors with nothing left to explore
     left_early: set[int] = field(default_factory=set)  # floors left on the floor budget, to finish later
     reopened: set[int] = field(default_factory=set)  # floors whose dropped frontiers were reopened (once)
@@ -35,8 +36,9 @@ class FloorLedger:
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)  # floor -> holes looked into
     railing_focus_choices: dict[int, int] = field(default_factory=dict)  # floor -> choices beside a railing
 
-    def count_explore_step(self, floor_id: int) -> int:
-        """One more exploration step on `floor_id`; the floor's total."""
+    def count_explore_step(self, floor_id: int, step: int) -> int:
+        """One more exploration step on `floor_id`, at episode step `step`; the floor's total."""
+        self.first_explore_step.setdefault(floor_id, step)
         self.explore_steps[floor_id] = self.explore_steps.get(floor_id, 0) + 1
         return self.explore_steps[floor_id]
 

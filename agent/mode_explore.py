@@ -177,11 +177,21 @@ class ExploreMode:
         c, floor = self.config, ctx.floor_id
         if floor is None:
             return False
-        spent = self.ledger.count_explore_step(floor)
-        budget = c.explore.floor_budget_steps
+        spent = self.ledger.count_explore_step(floor, ctx.step)
+        budget = self._floor_budget(floor)
         return (0 < budget <= spent and not self.ledger.finished_or_left(floor)
                 and c.K_max - ctx.step >= c.explore.floor_change_min_steps_left
                 and bool(self.stairs.stairs_to_try(ctx) or self.stairs.stair_sighting(floor) is not None))
+
+    def _floor_budget(self, floor: int) -> int:
+        """`floor_budget_steps`, or with `floor_budget_share_of_steps_left` at most that share of the
+        steps left after the floor's first exploration step, less the floor change's own."""
+        c = self.config
+        budget, share = c.explore.floor_budget_steps, c.explore.floor_budget_share_of_steps_left
+        if share is None or budget <= 0:
+            return budget
+        left = c.K_max - self.ledger.first_explore_step[floor] - c.explore.floor_change_min_steps_left
+        return max(1, min(budget, int(share * left)))
 
     def _current_choice(self, ctx: StepContext) -> FrontierChoice | None:
         """The kept choice while fresh and still a frontier, else a new one (None: no frontier)."""

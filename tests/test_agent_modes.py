@@ -108,6 +108,25 @@ def test_floor_budget_sends_the_agent_to_known_stairs(world) -> None:
     _covers(Mode.EXPLORE, Event.FLOOR_BUDGET_SPENT)
 
 
+@pytest.mark.parametrize("share", [0.5, None])
+def test_a_floor_reached_late_gets_a_shorter_budget(world, share: float | None) -> None:
+    agent, obs = warmed_agent(world, steps=14)
+    ctx = context(agent, obs)
+    p = agent.parts
+    explore = p.modes[Mode.EXPLORE]
+    section = explore.config.explore.model_copy(update={"floor_budget_share_of_steps_left": share})
+    explore.config = explore.config.model_copy(update={"explore": section})
+    explore.enter(ctx)
+    p.sightings.cells.clear()
+    p.mapper.stairs = [stair_at(ctx.xy + np.array([2.0, 0.0]), ctx.floor_id, None)]
+    c = explore.config
+    p.ledger.first_explore_step[ctx.floor_id] = c.K_max - c.explore.floor_change_min_steps_left - 100
+    p.ledger.explore_steps[ctx.floor_id] = 48  # this step is the 49th: one short of 0.5 × 100
+    assert explore.step(ctx).event is not Event.FLOOR_BUDGET_SPENT
+    fired = explore.step(ctx) == emit(Event.FLOOR_BUDGET_SPENT)  # the 50th
+    assert fired is (share is not None), "half the 100 steps left after the floor change's own"
+
+
 @pytest.mark.parametrize("rearm", [True, False])
 def test_a_failed_floor_budget_errand_rearms_the_budget(world, rearm: bool) -> None:
     agent, obs = warmed_agent(world, steps=14)
