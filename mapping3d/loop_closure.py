@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from aerrnav.mapping3d.odometry import points_cam_from_depth
 from aerrnav.mapping3d.trajectory import rotation_angle_deg
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
@@ -169,12 +170,10 @@ class LoopEdge:
 
 def depth_points_cam(depth_m: NDArray[np.floating], K: FloatArray, stride_px: int, min_depth_m: float,
                      max_depth_m: float) -> FloatArray:
-    """(N, 3) camera-frame points of every `stride_px`-th pixel with depth in [min, max] (m)."""
-    depth = np.asarray(depth_m, dtype=np.float64)[::stride_px, ::stride_px]
-    v, u = np.nonzero(np.isfinite(depth) & (depth >= min_depth_m) & (depth <= max_depth_m))
-    z = depth[v, u]
-    u_px, v_px = u * stride_px, v * stride_px
-    return np.stack([(u_px - K[0, 2]) / K[0, 0] * z, (v_px - K[1, 2]) / K[1, 1] * z, z], axis=1)
+    """(N, 3) camera-frame points of every `stride_px`-th pixel with planar depth in [min, max] (m)."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    in_range = np.isfinite(depth) & (depth >= min_depth_m) & (depth <= max_depth_m)
+    return points_cam_from_depth(np.where(in_range, depth, 0.0), K, stride_px)
 
 
 def transform_points(T: FloatArray, points: FloatArray) -> FloatArray:
