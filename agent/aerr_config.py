@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+from aerrnav.agent.doorframes import MapDoorView
 from aerrnav.agent.stair_sightings import StairSightingConfig
 from aerrnav.agent.targets import TargetConfig
 from aerrnav.mapping3d.mapper import MapperConfig
@@ -153,6 +154,16 @@ class SlowThinkingConfig(_Section):
                     "doorframe is the next room, and a far frontier in its bearing lies in a room behind it.",
     )
     hold_steps: int = Field(default=20, ge=1, description="Steps the reasoner's chosen frontier is kept.")
+    trigger: Literal["door_pixels", "map_doors"] = Field(
+        default="door_pixels",
+        description="Where the doorframes that split the view come from. door_pixels: the semantic image's "
+                    "door-frame pixels (ground truth; `split_by_doorframes`); map_doors: the doors the map's "
+                    "geometric detector found on this floor (mapping3d/doors.py), projected into the image "
+                    "(`split_by_map_doors`; no semantic image read, so it works with any perception backend).",
+    )
+    map_doors: MapDoorView = Field(
+        default_factory=MapDoorView, description="When a map door is in view (trigger map_doors).",
+    )
 
 
 class RecoverConfig(_Section):

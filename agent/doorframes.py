@@ -1,8 +1,10 @@
 """Image regions split at the door frames in view (paper Sec. 3.5, slow thinking).
 
 `split_by_doorframes` implements "the current RGB image is divided based on the regions
-of doorframes" from the door-frame (lintel) pixels of the semantic image; each
-`ImageRegion` is then described (room type, objects) for the reasoner (the MLLM's role).
+of doorframes" from the door-frame (lintel) pixels of the semantic image;
+`split_by_map_doors` does it from the doors the map's geometric detector found
+(mapping3d/doors.py), projected into the image, with no semantic image. Each `ImageRegion`
+is then described (room type, objects) for the reasoner (the MLLM's role).
 """
 
 from __future__ import annotations
@@ -17,7 +19,10 @@ import numpy as np
 from aerrnav.agent.embedded_perception import _instance_counts, _semantic
 from aerrnav.agent.perception import canonical_category
 from aerrnav.datasets.env import Observation
+from aerrnav.mapping3d.doors import DoorDetection
+from aerrnav.mapping3d.frames import pixels_from_points_world
 from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
 
 RegionKind = Literal["door", "side", "view"]
 
@@ -64,8 +69,14 @@ def _merged_door_spans(
             continue
         cols = np.flatnonzero((semantic == instance_id).any(axis=0))
         spans.append([int(cols.min()), int(cols.max()) + 1, instance_id, n])
-    spans.sort()
-    merged: list[list[int]] = []
+    return _merge_spans(spans)
+
+
+def _merge_spans(spans: list[list[Any]]) -> list[list[Any]]:
+    """Door spans [start, end, door id, weight] sorted left to right, overlapping ones merged (the id of
+    the heaviest kept)."""
+    spans = sorted(spans, key=lambda span: (span[0], span[1], -1 if span[2] is None else span[2], span[3]))
+    merged: list[list[Any]] = []
     for span in spans:
         if merged and span[0] < merged[-1][1]:
             last = merged[-1]
@@ -100,9 +111,93 @@ def split_by_doorframes(
     w = semantic.shape[1]
     door_labels = {canonical_category(c) for c in door_frame_categories}
     door_ids = {i for i, c in instance_categories.items() if canonical_category(c) in door_labels}
-    merged = _merged_door_spans(semantic, door_ids, min_door_pixels)
+    return _tile(_merged_door_spans(semantic, door_ids, min_door_pixels), w, observation.K, min_region_frac)
+
+
+class MapDoorView(BaseModel):
+    """When a door of the map (`DoorDetection`) is in view, for `split_by_map_doors`."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    range_m: float = Field(
+        default=5.0, gt=0,
+        description="Doors whose centre is farther than this along the optical axis are not in view (m; the depth "
+                    "sensor's 5 m).",
+    )
+    probe_height_m: float = Field(
+        default=1.0, ge=0,
+        description="Height above the floor's walking surface at which the jambs are projected and the opening is "
+                    "probed in the depth image (m): body height, inside the detector's empty wall band.",
+    )
+    occlusion_margin_m: float = Field(
+        default=0.3, ge=0,
+        description="A probed column sees the opening when its depth is at least the door's own depth there less "
+                    "this (m), or invalid (beyond the sensor's range); nearer, something in front hides the door.",
+    )
+    min_visible_share: float = Field(
+        default=0.5, ge=0, le=1,
+        description="Least share of the probed columns (the middle half between the jambs) that see the opening "
+                    "(fraction).",
+    )
+
+
+def map_door_spans(
+    observation: Observation, doors: Sequence[DoorDetection], floor_z_m: float, view: MapDoorView | None = None
+) -> list[list[Any]]:
+    """Column spans [start, end, None, confidence] of the map's doors in view (unmerged, unsorted).
+
+    A door's jambs, centre ± width/2 along its wall at `probe_height_m` above the floor, are projected
+    with the camera's K and pose; the door is in view when both jambs are in front of the camera, its
+    centre within `range_m`, its probe row inside the image, the span overlaps the image, and the depth
+    image sees through the opening (`occlusion_margin_m`, `min_visible_share`)."""
+    view = view or MapDoorView()
+    depth_m = observation.depth_m
+    h, w = depth_m.shape
+    spans: list[list[Any]] = []
+    for door in doors:
+        along = np.array([-math.sin(door.normal_yaw_rad), math.cos(door.normal_yaw_rad), 0.0])
+        centre = np.array([door.center_xy_m[0], door.center_xy_m[1], floor_z_m + view.probe_height_m])
+        points = np.stack([centre - 0.5 * door.width_m * along, centre + 0.5 * door.width_m * along, centre])
+        uv, z = pixels_from_points_world(points, observation.K, observation.T_world_cam)
+        if z.min() <= 1e-3 or z[2] > view.range_m or not 0 <= uv[2, 1] < h:
+            continue
+        (u_a, u_b), (z_a, z_b) = uv[:2, 0], z[:2]
+        if u_b < u_a:
+            (u_a, u_b), (z_a, z_b) = (u_b, u_a), (z_b, z_a)
+        start, end = max(0, math.floor(u_a + 0.5)), min(w, math.floor(u_b + 0.5) + 1)
+        if end <= start:
+            continue
+        cols = np.arange(math.floor(0.75 * u_a + 0.25 * u_b + 0.5), math.floor(0.25 * u_a + 0.75 * u_b + 0.5) + 1)
+        cols = cols[(cols >= 0) & (cols < w)]
+        if cols.size == 0:
+            continue
+        t = (cols - u_a) / max(u_b - u_a, 1e-9)
+        door_z = 1.0 / ((1.0 - t) / z_a + t / z_b)  # 1/z is linear in u along a straight line
+        seen = depth_m[int(uv[2, 1]), cols]
+        through = (seen <= 0) | (seen >= door_z - view.occlusion_margin_m)
+        if through.mean() >= view.min_visible_share:
+            spans.append([start, end, None, door.confidence])
+    return spans
+
+
+def split_by_map_doors(
+    observation: Observation,
+    doors: Sequence[DoorDetection],
+    floor_z_m: float,
+    view: MapDoorView | None = None,
+    min_region_frac: float = 0.05,
+) -> list[ImageRegion]:
+    """Cut the image into column bands at the map's doors in view (`map_door_spans`), left to right,
+    by `split_by_doorframes`'s rules (overlapping doors merge, narrow ones only cut, side bands
+    between); the door bands carry no instance id. No semantic image is read."""
+    spans = _merge_spans(map_door_spans(observation, doors, floor_z_m, view))
+    return _tile(spans, observation.depth_m.shape[1], observation.K, min_region_frac)
+
+
+def _tile(merged: list[list[Any]], w: int, K: NDArray[np.float64], min_region_frac: float) -> list[ImageRegion]:
+    """The bands of an image `w` columns wide from its merged door spans (`split_by_doorframes`'s rules)."""
     if not merged:
-        return [ImageRegion(0, w, "view", _bearing((w - 1) / 2, observation.K), _span(0, w, observation.K))]
+        return [ImageRegion(0, w, "view", _bearing((w - 1) / 2, K), _span(0, w, K))]
     min_cols = max(1, math.ceil(min_region_frac * w))
     doors: list[tuple[int, int, int | None]] = [(s, e, i) for s, e, i, _ in merged if e - s >= min_cols]
     cuts = sorted({(s + e) // 2 for s, e, _, _ in merged if e - s < min_cols})
@@ -123,10 +218,7 @@ def split_by_doorframes(
                 bands[k + 1][0] = band[0]
             continue
         tiled.append(band)
-    return [
-        ImageRegion(s, e, kind, _bearing((s + e - 1) / 2, observation.K), _span(s, e, observation.K), door)
-        for s, e, kind, door in tiled
-    ]
+    return [ImageRegion(s, e, kind, _bearing((s + e - 1) / 2, K), _span(s, e, K), door) for s, e, kind, door in tiled]
 
 
 def _span(col_start: int, col_end: int, K: NDArray[np.float64]) -> float:

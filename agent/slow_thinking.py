@@ -1,8 +1,10 @@
 """Slow thinking (paper Sec. 3.5): at a doorframe, the reasoner picks the image region to explore.
 
-The view is split at doorframes into regions (with the doorframe noise of the backends,
-`Backends.doorframes`: missed and false doorframes); each region with a frontier in its bearing is
-described (room type, objects) and the reasoner chooses one. The chosen frontier is then
+The view is split at doorframes into regions: the semantic image's door-frame pixels, or the
+map's geometric doors projected into the image (`SlowThinkingConfig.trigger`), then the
+doorframe noise of the backends (`Backends.doorframes`: missed and false doorframes). Each
+region with a frontier in its bearing is described (room type, objects) and the reasoner
+chooses one. The chosen frontier is then
 kept `hold_steps` steps while it stays a frontier.
 """
 
@@ -13,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from aerrnav.agent.aerr_config import SlowThinkingConfig
-from aerrnav.agent.doorframes import split_by_doorframes
+from aerrnav.agent.doorframes import ImageRegion, split_by_doorframes, split_by_map_doors
 from aerrnav.agent.perceive import Backends
 from aerrnav.agent.reasoner import RegionDescription
 from aerrnav.agent.step_context import StepContext
@@ -45,6 +47,16 @@ class SlowThinking:
         last = self.state.last_call_step
         return last is None or step - last >= self.config.cooldown_steps
 
+    def regions(self, ctx: StepContext) -> list[ImageRegion]:
+        """The view split at its doorframes, before the doorframe noise: from the semantic image's
+        door-frame pixels, or from the map's doors on this floor (`SlowThinkingConfig.trigger`)."""
+        if self.config.trigger == "map_doors":
+            layers = ctx.layers
+            doors = layers.doors if layers is not None else []
+            return split_by_map_doors(ctx.observation, doors, layers.z_m if layers is not None else 0.0,
+                                      self.config.map_doors)
+        return split_by_doorframes(ctx.observation, self.backends.instance_categories)
+
     def choose(self, ctx: StepContext, frontiers: list[Frontier], distance_m: NDArray[np.float64]) -> int | None:
         """At a doorframe: describe each image region and let the reasoner pick its frontier (an
         index into `frontiers`); None without a doorframe, or with fewer than two regions to offer.
@@ -53,7 +65,7 @@ class SlowThinking:
         (geodesic `distance_m`): a frontier farther off in the same bearing belongs to a room
         behind the one in view."""
         obs, b = ctx.observation, self.backends
-        regions = b.doorframes.perturb(obs, split_by_doorframes(obs, b.instance_categories))
+        regions = b.doorframes.perturb(obs, self.regions(ctx))
         if not any(r.kind == "door" for r in regions):
             return None
         self.state.last_call_step = ctx.step

@@ -119,3 +119,18 @@ def pixel_rays_cam(K: FloatArray, width_px: int, height_px: int) -> FloatArray:
     x = (u - K[0, 2]) / K[0, 0]
     y = (v - K[1, 2]) / K[1, 1]
     return np.stack([x, y, np.ones_like(x)], axis=-1).reshape(-1, 3)
+
+
+def pixels_from_points_world(
+    points_world: FloatArray, K: FloatArray, T_world_cam: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """(N, 2) pixel (u, v) and (N,) planar depth (z in the camera frame, m) of (N, 3) world points.
+
+    A point with depth ≤ 0 is behind the camera; its pixel is meaningless (check the depth first).
+    """
+    T_cam_world = np.linalg.inv(np.asarray(T_world_cam, float))
+    points_cam = np.asarray(points_world, float).reshape(-1, 3) @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    depth = points_cam[:, 2]
+    homogeneous = points_cam @ np.asarray(K, float).T
+    safe = np.where(np.abs(depth) > 1e-9, depth, 1e-9)
+    return homogeneous[:, :2] / safe[:, None], depth
