@@ -16,10 +16,12 @@ agent/perception_noise.py, applied by the wrappers of agent/noisy_perception.py.
 
 from __future__ import annotations
 
+import itertools
 import zlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 
 import numpy as np
+from aerrnav.agent.noise_draws import NoiseDraws
 from aerrnav.agent.perception import Detection, PerceptionError, canonical_category
 from aerrnav.agent.priors import (
     DEFAULT_PRIORS,
@@ -101,6 +103,45 @@ class DetectorNoise(BaseModel):
         default=(0.05, 0.2),
         description="Side of a hallucinated box as a fraction of the image side, uniform.",
     )
+    # Misses that depend on what is seen (each an extra chance of a miss, drawn apart from
+    # `miss_probability`'s; all off by default). The instance's distance is the median valid depth
+    # under its mask; an instance with no valid depth gets no distance term.
+    far_range_m: float = Field(
+        default=3.0, ge=0, description="Beyond this distance (median depth under the mask) misses rise (m).",
+    )
+    far_miss_per_m: float = Field(
+        default=0.0, ge=0, le=1,
+        description="Extra P(miss) per metre beyond `far_range_m` (1/m; capped at 1). 0: off.",
+    )
+    small_area_frac: float = Field(
+        default=32 * 32 / (640 * 480), gt=0, le=1,
+        description="Masks smaller than this share of the image are small (fraction; the default is COCO's "
+                    "'small', 32² px, in the protocol's 640×480 image).",
+    )
+    small_miss_probability: float = Field(
+        default=0.0, ge=0, le=1,
+        description="Extra P(miss) of a mask of no area, falling linearly to 0 at `small_area_frac`. 0: off.",
+    )
+    occlusion_margin_m: float = Field(
+        default=0.3, ge=0,
+        description="A pixel just outside the mask occludes it when its depth is this much nearer than the "
+                    "instance's (m).",
+    )
+    occluded_miss_probability: float = Field(
+        default=0.0, ge=0, le=1,
+        description="Extra P(miss) × the occluded share of the mask's outline (outline pixels in front of it, and "
+                    "mask pixels on the image border: cut by the frame). 0: off.",
+    )
+    # A persistent false positive: a fixed wrong object taken for the target all episode long.
+    persistent_false_share: float = Field(
+        default=0.0, ge=0, le=1,
+        description="Share of the object instances (not wall, floor, ceiling, door frames, stairs or railings) "
+                    "the detector takes for a queried category for a whole episode (drawn per episode, category "
+                    "and instance): reported as that category every frame they are detected. 0: off.",
+    )
+    persistent_score_range: tuple[float, float] = Field(
+        default=(0.4, 0.7), description="Score of a persistent false positive, uniform per frame.",
+    )
 
     @field_validator("confusion")
     @classmethod
@@ -112,19 +153,75 @@ class DetectorNoise(BaseModel):
             out[canonical_category(true)] = {canonical_category(k): float(v) for k, v in sorted(row.items())}
         return out
 
+    @property
+    def seen_dependent(self) -> bool:
+        """Whether any miss depends on distance, size or occlusion."""
+        return self.far_miss_per_m > 0 or self.small_miss_probability > 0 or self.occluded_miss_probability > 0
+
     @classmethod
     def perfect(cls) -> DetectorNoise:
         """No misses, no hallucinations, no confusion."""
         return cls(miss_probability=0.0, false_positive_rate=0.0, confusion={})
 
 
+def occluded_share(mask: NDArray[np.bool_], depth_m: NDArray[np.floating], margin_m: float) -> float:
+    """Share of a mask's outline that hides part of it (pure): the 8-neighbours outside the mask whose
+    valid depth is `margin_m` nearer than the mask's median valid depth, and the mask's pixels on the
+    image border (the frame cuts it), over the outline and those border pixels; 0 for an empty mask."""
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        return 0.0
+    h, w = mask.shape
+    r0, r1, c0, c1 = max(0, rows.min() - 1), min(h, rows.max() + 2), max(0, cols.min() - 1), min(w, cols.max() + 2)
+    crop = mask[r0:r1, c0:c1]
+    padded, (ch, cw) = np.pad(crop, 1), crop.shape
+    grown = np.zeros_like(crop)
+    for dr, dc in itertools.product(range(3), repeat=2):  # 8-neighbour dilation
+        grown |= padded[dr : dr + ch, dc : dc + cw]
+    outline = grown & ~crop
+    depth = depth_m[r0:r1, c0:c1]
+    inside = depth[crop]
+    inside = inside[inside > 0]
+    border = int(mask[0].sum() + mask[-1].sum() + mask[1:-1, 0].sum() + mask[1:-1, -1].sum())
+    n = int(outline.sum()) + border
+    if n == 0:
+        return 0.0
+    if inside.size == 0:
+        return border / n
+    around = depth[outline]
+    in_front = int(((around > 0) & (around < float(np.median(inside)) - margin_m)).sum())
+    return (in_front + border) / n
+
+
+def seen_miss_probability(
+    mask: NDArray[np.bool_], depth_m: NDArray[np.floating], noise: DetectorNoise
+) -> float:
+    """The extra P(miss) of an instance for its distance, size and occlusion (pure; `DetectorNoise`'s
+    far_*, small_* and occluded_* terms, independent: 1 − Π(1 − p))."""
+    area_frac = float(mask.sum()) / mask.size
+    p_small = noise.small_miss_probability * max(0.0, 1.0 - area_frac / noise.small_area_frac)
+    depth = depth_m[mask]
+    depth = depth[depth > 0]
+    p_far = 0.0
+    if depth.size and noise.far_miss_per_m > 0:
+        p_far = min(1.0, noise.far_miss_per_m * max(0.0, float(np.median(depth)) - noise.far_range_m))
+    p_occ = 0.0
+    if noise.occluded_miss_probability > 0:
+        p_occ = noise.occluded_miss_probability * occluded_share(mask, depth_m, noise.occlusion_margin_m)
+    return 1.0 - (1.0 - p_small) * (1.0 - p_far) * (1.0 - p_occ)
+
+
+_SEEN, _PERSISTENT = 2, 3  # salts of the detector's seen-dependent misses and persistent false positives
+
+
 class SemanticDetector:
     """Detector over the semantic image with `DetectorNoise`.
 
     Deterministic for a seed: every random draw is keyed by (seed, episode key, frame step,
-    instance id or queried category), so the same frame gives the same detections however
-    often and in whatever order it is queried. Call `reset(episode_key)` between episodes
-    so that step k of two episodes does not share draws.
+    instance id or queried category; `NoiseDraws`), so the same frame gives the same detections
+    however often and in whatever order it is queried. Call `reset(episode_key)` between
+    episodes so that step k of two episodes does not share draws (and the persistent false
+    positives change).
     """
 
     def __init__(
@@ -132,14 +229,28 @@ class SemanticDetector:
     ) -> None:
         self.instance_categories = {int(k): canonical_category(v) for k, v in instance_categories.items()}
         self.noise = noise or DetectorNoise()
-        self.seed = int(seed) & 0xFFFFFFFF
-        self.episode_key = 0
+        self.draws = NoiseDraws(seed)
+
+    @property
+    def seed(self) -> int:
+        return self.draws.seed
+
+    @property
+    def episode_key(self) -> int:
+        return self.draws.episode_key
 
     def reset(self, episode_key: int) -> None:
-        self.episode_key = int(episode_key) & 0xFFFFFFFF
+        self.draws.reset(episode_key)
 
-    def _rng(self, step: int, key: int, salt: int) -> np.random.Generator:
-        return np.random.default_rng([self.seed, self.episode_key, max(int(step), 0), key & 0xFFFFFFFF, salt])
+    def persistent_categories(self, instance_id: int, wanted: Collection[str]) -> list[str]:
+        """The queried object categories this instance is taken for all episode long
+        (`persistent_false_share`), never its own, never structure."""
+        true_category = self.instance_categories.get(instance_id)
+        share = self.noise.persistent_false_share
+        if share <= 0 or true_category is None or true_category in STRUCTURE_CATEGORIES:
+            return []
+        return [c for c in sorted(wanted) if c != true_category and c not in STRUCTURE_CATEGORIES
+                and self.draws.episode_rng(zlib.crc32(f"{c}|{instance_id}".encode()), _PERSISTENT).random() < share]
 
     def _reported(self, true_category: str, u: float) -> str:
         acc = 0.0
@@ -159,19 +270,28 @@ class SemanticDetector:
             true_category = self.instance_categories.get(instance_id)
             if true_category is None or n < noise.min_pixels:
                 continue
-            rng = self._rng(observation.step, instance_id, 0)
+            rng = self.draws.rng(observation.step, instance_id, 0)
             missed = rng.random() < noise.miss_probability
             reported = self._reported(true_category, float(rng.random()))
             score = float(rng.uniform(*noise.true_score_range))
-            if missed or reported not in wanted:
+            mistaken = self.persistent_categories(instance_id, wanted)
+            if missed or (reported not in wanted and not mistaken):
                 continue
             mask = semantic == instance_id
+            if noise.seen_dependent and (self.draws.rng(observation.step, instance_id, _SEEN).random()
+                                         < seen_miss_probability(mask, observation.depth_m, noise)):
+                continue
             rows, cols = np.nonzero(mask)
             bbox = (int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1)
-            out.append(Detection(reported, score, bbox, n, mask, instance_id))
+            if reported in wanted:
+                out.append(Detection(reported, score, bbox, n, mask, instance_id))
+            for category in mistaken:
+                key = zlib.crc32(f"{category}|{instance_id}".encode())
+                fake = float(self.draws.rng(observation.step, key, _PERSISTENT).uniform(*noise.persistent_score_range))
+                out.append(Detection(category, fake, bbox, n, mask, instance_id))
         h, w = semantic.shape
         for category in sorted(wanted):
-            rng = self._rng(observation.step, zlib.crc32(category.encode()), 1)
+            rng = self.draws.rng(observation.step, zlib.crc32(category.encode()), 1)
             if rng.random() >= noise.false_positive_rate:
                 continue
             bw = max(1, round(w * rng.uniform(*noise.false_box_frac)))

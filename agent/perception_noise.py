@@ -4,7 +4,9 @@ The embedded backends (agent/embedded_perception.py) read the simulator's ground
 every figure they give is an upper bound. Each component here has its own seeded noise model,
 off by default:
 
-- `detector`: `DetectorNoise` (misses, hallucinated boxes, confusion; Grounding-DINO/SAM's role);
+- `detector`: `DetectorNoise` (misses, also rising with distance, small size and occlusion;
+  hallucinated boxes; persistent false positives, a wrong object taken for the target all
+  episode long; confusion; Grounding-DINO/SAM's role);
 - `scorer`: `ScorerNoise` (Gaussian score noise, a per-episode bias toward distractor categories;
   BLIP-2's role);
 - `rooms`: `RoomNoise` (room-type confusion, lower confidence; Places365's role);
@@ -22,8 +24,8 @@ from __future__ import annotations
 
 from typing import Literal
 
-import numpy as np
 from aerrnav.agent.embedded_perception import DetectorNoise
+from aerrnav.agent.noise_draws import NoiseDraws as NoiseDraws  # re-exported: the wrappers' draws
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
@@ -132,7 +134,21 @@ NoisePreset = Literal["none", "realistic"]
 # often far, so recall per frame at a 0.35 box threshold is taken as ≈0.7 (a guess between the
 # two) and a hallucination as ≈5% of frames per queried category (a guess; VLFM and TriHelper
 # name false positives as a main failure of zero-shot ObjectNav on HM3D).
-REALISTIC_DETECTOR = DetectorNoise(miss_probability=0.3, false_positive_rate=0.05)
+# What the misses depend on (added to the 0.3 above; measured figures in the 0.3 already hold
+# some of it, so the realistic detector is on the pessimistic side):
+# - size: COCO's small objects (< 32² px) get about a third of the AP of large ones (DETR R50:
+#   AP_S 20.5 vs AP_L 61.1, Carion et al. 2020); an extra 0.5 miss at no area, falling to 0 at
+#   32² px of a 640×480 image, is a guess from that ratio (AP is not recall);
+# - distance: +0.1 per metre beyond 3 m (+0.2 at the sensor's 5 m) is a guess (no published
+#   figure for HM3D views; far objects are also small, so the two terms overlap);
+# - occlusion: +0.3 × the occluded share of the outline is a guess (detectors' recall falls
+#   with occlusion in every benchmark that grades it, e.g. CityPersons' heavy-occlusion subset;
+#   no figure for indoor objects);
+# - persistent false positives: 1% of the object instances taken for a target all episode
+#   long is a guess (the failure VLFM and TriHelper describe: the same wrong object again).
+REALISTIC_DETECTOR = DetectorNoise(miss_probability=0.3, false_positive_rate=0.05, far_miss_per_m=0.1,
+                                   small_miss_probability=0.5, occluded_miss_probability=0.3,
+                                   persistent_false_share=0.01)
 
 COMPONENTS = ("detector", "scorer", "rooms", "tagger", "doorframes")
 
@@ -170,26 +186,3 @@ class PerceptionNoise(_Noise):
 
 REALISTIC = PerceptionNoise(detector=REALISTIC_DETECTOR, scorer=ScorerNoise(), rooms=RoomNoise(),
                             tagger=TaggerNoise(), doorframes=DoorframeNoise())
-
-
-class NoiseDraws:
-    """Seeded random streams shared by the noisy components of one agent.
-
-    `rng(step, key, salt)` depends only on (seed, episode key, step, key, salt): a frame gives
-    the same draws however often and in whatever order it is queried. `reset(episode_key)`
-    starts an episode (the agent resets its detector with the episode's key).
-    """
-
-    def __init__(self, seed: int = 0) -> None:
-        self.seed = int(seed) & 0xFFFFFFFF
-        self.episode_key = 0
-
-    def reset(self, episode_key: int) -> None:
-        self.episode_key = int(episode_key) & 0xFFFFFFFF
-
-    def rng(self, step: int, key: int, salt: int) -> np.random.Generator:
-        return np.random.default_rng([self.seed, self.episode_key, max(int(step), 0), int(key) & 0xFFFFFFFF, salt])
-
-    def episode_rng(self, key: int, salt: int) -> np.random.Generator:
-        """A stream fixed for the whole episode (persistent biases)."""
-        return np.random.default_rng([self.seed, self.episode_key, int(key) & 0xFFFFFFFF, salt, 0xE915])

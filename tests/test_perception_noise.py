@@ -3,6 +3,7 @@ agent/doorframes.py `perturb_regions`) and the `perception.noise` block of the r
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -10,7 +11,15 @@ import numpy as np
 import pytest
 from aerrnav.agent.config import ConfigError, PerceptionBackendConfig, RunConfig, load_config
 from aerrnav.agent.doorframes import ImageRegion, perturb_regions, split_by_doorframes
-from aerrnav.agent.embedded_perception import SemanticRoomClassifier, SemanticScorer, SemanticTagger
+from aerrnav.agent.embedded_perception import (
+    DetectorNoise,
+    SemanticDetector,
+    SemanticRoomClassifier,
+    SemanticScorer,
+    SemanticTagger,
+    occluded_share,
+    seen_miss_probability,
+)
 from aerrnav.agent.noisy_perception import (
     DoorframeNoiser,
     EpisodeKeyedDetector,
@@ -31,7 +40,7 @@ from aerrnav.agent.perception_noise import (
 from aerrnav.agent.priors import DEFAULT_PRIORS
 from pydantic import ValidationError
 
-from tests.test_perception import BATHROOM, BEDROOM, CATEGORIES, K, W, frame, observation
+from tests.test_perception import BATHROOM, BEDROOM, CATEGORIES, H, K, W, frame, observation
 
 DRAWS = 2000
 
@@ -142,6 +151,113 @@ def test_doorframe_misses_and_false_doors() -> None:
         false += sum(r.kind == "door" and r.door_instance_id is None for r in regions)
     assert 0.77 < doors / (2 * DRAWS) < 0.83
     assert 0.02 < false / DRAWS < 0.1  # a false door only lands between the true ones and beside them
+
+
+# ---------------------------------------------------------------- detector: seen-dependent misses, persistent FPs
+def _with_depth(semantic: np.ndarray, depth_m: np.ndarray, step: int = 0):
+    return dataclasses.replace(observation(semantic, step), depth_m=depth_m.astype(np.float32))
+
+
+def _mask(r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    mask = np.zeros((H, W), bool)
+    mask[r0:r1, c0:c1] = True
+    return mask
+
+
+@pytest.mark.parametrize(("case", "mask", "nearer", "expected"), [
+    ("free all round", _mask(20, 30, 20, 30), None, 0.0),
+    ("a nearer object along its left side", _mask(20, 30, 20, 30), (slice(0, H), slice(0, 20)), 12 / 44),
+    ("everything around nearer", _mask(20, 30, 20, 30), (slice(0, H), slice(0, W)), 1.0),
+    ("cut by the image's left edge", _mask(20, 30, 0, 10), None, 10 / (10 + 32)),
+])  # fmt: skip
+def test_occluded_share(case, mask, nearer, expected) -> None:
+    depth = np.full((H, W), 3.0)
+    if nearer is not None:
+        depth[nearer] = 1.0
+    depth[mask] = 3.0
+    assert occluded_share(mask, depth, 0.3) == pytest.approx(expected), case
+    assert occluded_share(np.zeros((H, W), bool), depth, 0.3) == 0.0
+
+
+@pytest.mark.parametrize(("noise", "area_px", "depth_m", "expected"), [
+    (DetectorNoise(), 4, 9.0, 0.0),  # every term off by default
+    (DetectorNoise(far_miss_per_m=0.1, far_range_m=3.0), 400, 5.0, 0.2),
+    (DetectorNoise(far_miss_per_m=0.1, far_range_m=3.0), 400, 2.0, 0.0),
+    (DetectorNoise(far_miss_per_m=0.1, far_range_m=3.0), 400, 0.0, 0.0),  # no valid depth: no distance term
+    (DetectorNoise(small_miss_probability=0.5, small_area_frac=0.01), 24, 1.0, 0.25),  # half the small area
+    (DetectorNoise(small_miss_probability=0.5, small_area_frac=0.01), 48, 1.0, 0.0),
+    (DetectorNoise(far_miss_per_m=0.5, far_range_m=1.0, small_miss_probability=0.5, small_area_frac=0.01), 24,
+     2.0, 1 - 0.75 * 0.5),  # independent terms
+])  # fmt: skip
+def test_seen_miss_probability(noise, area_px, depth_m, expected) -> None:
+    mask = np.zeros((H, W), bool)
+    mask.flat[:area_px] = True
+    depth = np.full((H, W), depth_m)
+    assert seen_miss_probability(mask, depth, noise) == pytest.approx(expected)
+
+
+def _recall(noise: DetectorNoise, semantic: np.ndarray, depth: np.ndarray, instance_id: int) -> float:
+    detector = SemanticDetector(CATEGORIES, noise, 3)
+    category = CATEGORIES[instance_id]
+    hits = [any(d.instance_id == instance_id for d in detector.detect(_with_depth(semantic, depth, k), [category]))
+            for k in range(DRAWS)]
+    return float(np.mean(hits))
+
+
+def test_detector_misses_rise_with_distance_size_and_occlusion() -> None:
+    perfect = DetectorNoise.perfect().model_dump()
+    near, far = np.full((H, W), 2.0), np.full((H, W), 5.0)
+    toilet = frame((3, 20, 40, 20, 40))  # 400 px, free all round
+    by_distance = DetectorNoise(**perfect | {"far_miss_per_m": 0.2, "far_range_m": 3.0})
+    assert _recall(by_distance, toilet, near, 3) == 1.0
+    assert 0.56 < _recall(by_distance, toilet, far, 3) < 0.64  # P(miss) 0.4 at 5 m
+    by_size = DetectorNoise(**perfect | {"small_miss_probability": 0.8, "small_area_frac": 400 / (H * W) * 2,
+                                         "min_pixels": 1})
+    assert 0.56 < _recall(by_size, toilet, near, 3) < 0.64  # half the small area: P(miss) 0.4
+    assert _recall(by_size, frame((3, 0, 60, 0, 40)), near, 3) == 1.0  # large
+    by_occlusion = DetectorNoise(**perfect | {"occluded_miss_probability": 0.6})
+    hidden = near.copy()
+    hidden[:, :20] = 1.0  # a nearer object along the toilet's left side
+    share = occluded_share(toilet == 3, hidden, by_occlusion.occlusion_margin_m)
+    assert share == pytest.approx(22 / 84)
+    assert abs(_recall(by_occlusion, toilet, hidden, 3) - (1 - 0.6 * share)) < 0.03
+    assert _recall(by_occlusion, toilet, near, 3) == 1.0
+
+
+def test_persistent_false_positives_last_the_episode() -> None:
+    noise = DetectorNoise(**DetectorNoise.perfect().model_dump() | {"persistent_false_share": 0.5})
+    detector = SemanticDetector(CATEGORIES, noise, 8)
+    objects = [i for i, c in CATEGORIES.items() if c not in ("wall", "floor", "door_frame", "stairs")]
+
+    def mistaken() -> set[tuple[int, str]]:
+        wanted = ["toilet", "bed", "chair", "stairs"]
+        return {(i, c) for i in objects for c in detector.persistent_categories(i, wanted)}
+
+    first = mistaken()
+    assert first and all(CATEGORIES[i] != c for i, c in first)  # never its own category
+    assert mistaken() == first  # fixed for the episode
+    shares = [len(mistaken()) / (3 * len(objects) - 3)]
+    detector.reset(1)
+    assert mistaken() != first  # another episode, other look-alikes
+    assert not any(detector.persistent_categories(i, ["stairs", "railing"]) for i in objects)  # never structure
+    for episode in range(2, 30):
+        detector.reset(episode)
+        shares.append(len(mistaken()) / (3 * len(objects) - 3))
+    assert 0.42 < np.mean(shares) < 0.58
+    # In view, a look-alike is reported as the target on every frame, with its own mask and id.
+    every = SemanticDetector(CATEGORIES, noise.model_copy(update={"persistent_false_share": 1.0}), 8)
+    for step in range(20):
+        found = every.detect(observation(BATHROOM, step), ["bed"])
+        assert sorted(d.instance_id or 0 for d in found) == [3, 4, 5] and {d.category for d in found} == {"bed"}
+        assert all(noise.persistent_score_range[0] <= d.score <= noise.persistent_score_range[1] for d in found)
+        assert all(d.pixel_count == int(np.count_nonzero(np.equal(BATHROOM, d.instance_id))) for d in found)
+
+
+def test_the_noisy_detector_run_keeps_its_levels() -> None:
+    noise = DetectorNoise()  # benchmarks/agent.py aerr_noisy: the new terms are off
+    assert not noise.seen_dependent and noise.persistent_false_share == 0.0
+    realistic = REALISTIC.detector
+    assert realistic is not None and realistic.seen_dependent and realistic.persistent_false_share > 0
 
 
 # ---------------------------------------------------------------- perturb_regions (pure)
