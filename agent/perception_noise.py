@@ -22,11 +22,13 @@ key, step, what is drawn), so a run is repeatable and independent of call order.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 from aerrnav.agent.embedded_perception import DetectorNoise
 from aerrnav.agent.noise_draws import NoiseDraws as NoiseDraws  # re-exported: the wrappers' draws
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic.fields import FieldInfo
 
 
 class _Noise(BaseModel):
@@ -186,3 +188,46 @@ class PerceptionNoise(_Noise):
 
 REALISTIC = PerceptionNoise(detector=REALISTIC_DETECTOR, scorer=ScorerNoise(), rooms=RoomNoise(),
                             tagger=TaggerNoise(), doorframes=DoorframeNoise())
+
+
+# The fields `scaled_noise` multiplies: rates and probabilities (a level such as a score range or
+# a distance is kept). RoomNoise.confidence_scale moves away from 1 instead.
+SCALED_FIELDS: dict[type[BaseModel], tuple[str, ...]] = {
+    DetectorNoise: ("miss_probability", "false_positive_rate", "far_miss_per_m", "small_miss_probability",
+                    "occluded_miss_probability", "persistent_false_share"),
+    ScorerNoise: ("sigma", "distractor_share"),
+    RoomNoise: ("confusion_probability",),
+    TaggerNoise: ("miss_probability", "spurious_rate"),
+    DoorframeNoise: ("miss_probability", "false_rate"),
+}
+
+
+def _upper_bound(field: FieldInfo) -> float:
+    return min((float(m.le) for m in field.metadata if getattr(m, "le", None) is not None), default=math.inf)
+
+
+def scaled_noise(noise: BaseModel, factor: float) -> BaseModel:
+    """A component's noise with its rates × `factor` (`SCALED_FIELDS`, each clipped to its bound; a
+    confusion row summing above 1 is renormalised; `confidence_scale` → 1 − (1 − c) × factor). 0 gives
+    no noise, 1 the same noise; for noise sweeps."""
+    if factor < 0:
+        raise ValueError(f"noise scale must be >= 0, got {factor}")
+    fields = type(noise).model_fields
+    update: dict[str, object] = {
+        name: min(getattr(noise, name) * factor, _upper_bound(fields[name])) for name in SCALED_FIELDS[type(noise)]
+    }
+    if isinstance(noise, DetectorNoise):
+        rows = {true: {k: p * factor for k, p in row.items()} for true, row in noise.confusion.items()}
+        update["confusion"] = {true: {k: p / max(1.0, sum(row.values())) for k, p in row.items()}
+                               for true, row in rows.items()}
+    if isinstance(noise, RoomNoise):
+        update["confidence_scale"] = min(1.0, max(1e-3, 1.0 - (1.0 - noise.confidence_scale) * factor))
+    return type(noise).model_validate(noise.model_dump() | update)
+
+
+def scaled_preset(noise: PerceptionNoise, factor: float) -> PerceptionNoise:
+    """`noise` resolved, every component's noise scaled by `factor` (`scaled_noise`); preset none, so
+    the block stands alone."""
+    levels = noise.resolved()
+    return PerceptionNoise(**{c: None if getattr(levels, c) is None else scaled_noise(getattr(levels, c), factor)
+                              for c in COMPONENTS})

@@ -103,3 +103,20 @@ def write_plots(report: Mapping[str, Any], out_dir: Path) -> dict[str, Path]:
                                        {o: [0.0 if math.isnan(v) else v for v in vs] for o, vs in shares.items()},
                                        "Outcomes per method")
     return paths
+
+
+def lines(path: Path, xs: Sequence[float], series: Mapping[str, Sequence[float | None]], title: str,
+          xlabel: str, ylabel: str = "percent") -> Path:
+    """One line with markers per series over `xs` (rates in percent; None: no point)."""
+    figure = Figure(figsize=(6.0, 4.0), dpi=DPI)
+    axes = figure.add_subplot()
+    for name, values in series.items():
+        axes.plot(list(xs), [_percent(v) for v in values], marker="o", label=name)
+    axes.set_xticks(list(xs))
+    axes.set_ylim(-5, 105)
+    axes.set_xlabel(xlabel)
+    axes.set_ylabel(ylabel)
+    axes.set_title(title)
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8)
+    return _save(figure, path)

@@ -1,18 +1,26 @@
-"""Benchmark of perception noise: the AERR agent and the nearest-frontier baseline, perfect and noisy.
+"""Benchmark of perception noise: the AERR agent and the two baselines, perfect and noisy.
 
     .venv/bin/python benchmarks/perception.py                       # houses 600–602, 4 episodes each, 320×240
     .venv/bin/python benchmarks/perception.py --seed 700 --houses 5
+    .venv/bin/python benchmarks/perception.py --sweep 0,0.5,1,1.5   # SR against the realistic preset scaled
 
 Generated houses of 2–3 floors and their episodes come from benchmarks/agent.py
 (`make_episodes`, half of them inter-floor), so the settings run on the same episodes. The
 settings (`SETTINGS`): the perfect embedded backends; each component's noise alone at its
 `realistic` level (agent/perception_noise.py: detector, scorer, rooms, tagger, doorframes);
-and the `realistic` preset (all of them). The full agent runs every setting; the baseline
-runs `--baseline-settings` (default perfect, detector, realistic: nearest_frontier reads
-neither the value map, nor the reasoner, nor the keypoints, so the scorer's, rooms', tagger's
-and doorframes' noise cannot change its episodes). Printed: SR, SPL and inter-floor SR per
-run, their ratios to the same agent's perfect run of this invocation, and as the last line one
-JSON object. Per-episode rows go to `--out` as JSONL.
+and the `realistic` preset (all of them). The full agent runs every setting; the baselines
+(`--baselines`: nearest_frontier and greedy_value, benchmarks/agent.py's) run
+`--baseline-settings` (default perfect, detector, realistic: nearest_frontier reads neither
+the value map, nor the reasoner, nor the keypoints, so only the detector's noise can change
+its episodes; greedy_value reads the value map too, so the scorer's noise also reaches it).
+
+`--sweep S1,S2,…` runs instead the full agent and the baselines at the realistic preset with
+every component's rates scaled by each S (`perception_noise.scaled_preset`; 0 is the perfect
+backends), all on the same episodes, and writes SR and inter-floor SR against the scale as a
+Markdown table (`sweep_seed<seed>.md`) and a PNG plot (`sweep_seed<seed>.png`) to `--out`.
+
+Printed: SR, SPL and inter-floor SR per run, their ratios to the same agent's perfect run of
+this invocation, and as the last line one JSON object. Per-episode rows go to `--out` as JSONL.
 """
 
 from __future__ import annotations
@@ -45,18 +53,77 @@ def _agent_benchmark() -> Any:
 
 COMPONENTS = ("detector", "scorer", "rooms", "tagger", "doorframes")
 SETTINGS = ("perfect", *COMPONENTS, "realistic")
-AGENTS = ("aerr", "nearest_frontier")
+AGENTS = ("aerr", "nearest_frontier", "greedy_value")
+BASELINES = AGENTS[1:]
+SWEEP_PREFIX = "realistic@"  # a sweep's setting: the realistic preset scaled, e.g. realistic@0.5
+
+
+def sweep_setting(scale: float) -> str:
+    """The setting name of the realistic preset scaled by `scale`."""
+    return f"{SWEEP_PREFIX}{scale:g}"
 
 
 def noise_block(setting: str) -> dict[str, Any]:
-    """The `perception.noise` block of a setting: none, one component at its realistic level, or the preset."""
-    from aerrnav.agent.perception_noise import REALISTIC
+    """The `perception.noise` block of a setting: none, one component at its realistic level, the preset,
+    or the preset scaled (`realistic@<scale>`; scale 0: none)."""
+    from aerrnav.agent.perception_noise import REALISTIC, scaled_preset
 
     if setting == "perfect":
         return {}
     if setting == "realistic":
         return {"preset": "realistic"}
+    if setting.startswith(SWEEP_PREFIX):
+        scale = float(setting.removeprefix(SWEEP_PREFIX))
+        return {} if scale == 0 else scaled_preset(REALISTIC, scale).model_dump()
     return {setting: getattr(REALISTIC, setting).model_dump()}
+
+
+def parse_scales(text: str) -> list[float]:
+    """`--sweep`'s comma-separated scales (≥ 0, no repeats), in the order given."""
+    scales = [float(t) for t in text.split(",") if t.strip()]
+    if not scales or any(s < 0 for s in scales) or len(set(scales)) != len(scales):
+        raise ValueError(f"--sweep wants distinct scales >= 0, got {text!r}")
+    return scales
+
+
+def sweep_figures(summaries: dict[str, dict[str, Any]], agents: list[str], scales: list[float]
+                  ) -> dict[str, list[dict[str, Any]]]:
+    """agent -> one entry per scale: scale, SR, SPL, inter-floor SR, episodes (None where not run)."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for agent in agents:
+        out[agent] = []
+        for scale in scales:
+            s = summaries.get(f"{agent}/{sweep_setting(scale)}", {})
+            out[agent].append({"scale": scale} | {k: s.get(k) for k in ("sr", "spl", "inter_floor_sr", "episodes")})
+    return out
+
+
+def _cell(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3f}"
+
+
+def sweep_table(figures: dict[str, list[dict[str, Any]]]) -> str:
+    """The sweep as a Markdown table: one row per scale, SR and inter-floor SR per agent."""
+    agents = list(figures)
+    header = "| realistic × | " + " | ".join(f"{a} SR | {a} inter-floor SR" for a in agents) + " |"
+    rule = "|---|" + "---|---|" * len(agents)
+    rows = []
+    for k, entry in enumerate(next(iter(figures.values()), [])):
+        cells = [f"{_cell(figures[a][k]['sr'])} | {_cell(figures[a][k]['inter_floor_sr'])}" for a in agents]
+        rows.append(f"| {entry['scale']:g} | " + " | ".join(cells) + " |")
+    return "\n".join([header, rule, *rows]) + "\n"
+
+
+def write_sweep(figures: dict[str, list[dict[str, Any]]], out_dir: Path, seed: int, title: str) -> dict[str, str]:
+    """The sweep's Markdown table and PNG plot (SR against the scale, one line per agent) in `out_dir`."""
+    from aerrnav.agent.report_plots import lines
+
+    table = out_dir / f"sweep_seed{seed}.md"
+    table.write_text(f"{title}\n\n{sweep_table(figures)}")
+    scales = [e["scale"] for e in next(iter(figures.values()), [])]
+    plot = lines(out_dir / f"sweep_seed{seed}.png", scales, {a: [e["sr"] for e in f] for a, f in figures.items()},
+                 "SR against perception noise", "realistic preset × (rates scaled; 0: perfect)", "SR (percent)")
+    return {"table": str(table), "plot": str(plot)}
 
 
 def run_setting(job: tuple[int, list, str, str, int, int, str]) -> list[dict]:
@@ -95,20 +162,21 @@ def _ratio(value: float | None, base: float | None) -> float | None:
     return None if value is None or not base else value / base
 
 
-def report(rows: list[dict], runs: list[str], args: argparse.Namespace, t0: float) -> dict[str, Any]:
-    """Print one line per run (and its ratios to the agent's perfect run); return the figures."""
+def report(rows: list[dict], runs: list[str], args: argparse.Namespace, t0: float,
+           base_setting: str = "perfect") -> dict[str, Any]:
+    """Print one line per run (and its ratios to the same agent's `base_setting` run); return the figures."""
     bench = _agent_benchmark()
     summaries = {run: bench.summary_of([r for r in rows if r["run"] == run]) for run in runs
                  if any(r["run"] == run for r in rows)}
     figures: dict[str, Any] = {}
     for run, s in summaries.items():
-        base = summaries.get(f"{run.split('/')[0]}/perfect", {})
+        base = summaries.get(f"{run.split('/')[0]}/{base_setting}", {})
         ratios = {f"{k}_ratio": _ratio(s[k], base.get(k)) for k in ("sr", "spl", "inter_floor_sr")}
         causes = Counter(r["cause"] for r in rows if r["run"] == run and not r["success"])
         inter = "—" if s["inter_floor_sr"] is None else f"{s['inter_floor_sr']:.3f}"
         shown = ", ".join(f"{k.removesuffix('_ratio')} {v:.2f}" for k, v in ratios.items() if v is not None)
-        print(f"{run:28s} SR {s['sr']:.3f} SPL {s['spl']:.3f} inter-floor SR {inter} ({s['episodes']} episodes); "
-              f"× perfect: {shown or '—'}; failures: {dict(causes)}")
+        print(f"{run:32s} SR {s['sr']:.3f} SPL {s['spl']:.3f} inter-floor SR {inter} ({s['episodes']} episodes); "
+              f"× {base_setting}: {shown or '—'}; failures: {dict(causes)}")
         figures[run] = {k: s[k] for k in ("sr", "spl", "inter_floor_sr", "episodes")} | ratios
     return {"first_house_seed": args.seed, "houses": args.houses, "episodes_per_house": args.episodes,
             "image_px": [args.width, args.height], "agent_errors": sum(r["errors"] for r in rows), "runs": figures,
@@ -120,6 +188,8 @@ def _rounded(value: Any) -> Any:
         return round(value, 4)
     if isinstance(value, dict):
         return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_rounded(v) for v in value]
     return value
 
 
@@ -139,14 +209,29 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=320, help="Image width (px) of the agent's camera.")
     parser.add_argument("--height", type=int, default=240, help="Image height (px).")
     parser.add_argument("--settings", default=",".join(SETTINGS), help="The full agent's settings: " + ", ".join(SETTINGS))
+    parser.add_argument("--baselines", default=",".join(BASELINES),
+                        help="Baseline presets (empty: none): " + ", ".join(BASELINES))
     parser.add_argument("--baseline-settings", default="perfect,detector,realistic",
-                        help="nearest_frontier's settings (empty: no baseline).")
+                        help="The baselines' settings (empty: no baseline run).")
+    parser.add_argument("--sweep", default=None,
+                        help="Comma-separated scales of the realistic preset (e.g. 0,0.5,1,1.5): run the full agent "
+                             "and the baselines at each instead of --settings, and write the SR table and plot.")
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
     parser.add_argument("--out", type=Path, default=Path("out/bench_perception"), help="Folder for the per-episode JSONL.")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
-    runs = [f"aerr/{s}" for s in _names(args.settings, SETTINGS, parser, "--settings")]
-    runs += [f"nearest_frontier/{s}" for s in _names(args.baseline_settings, SETTINGS, parser, "--baseline-settings")]
+    baselines = _names(args.baselines, BASELINES, parser, "--baselines")
+    scales: list[float] = []
+    if args.sweep is not None:
+        try:
+            scales = parse_scales(args.sweep)
+        except ValueError as e:
+            parser.error(str(e))
+        runs = [f"{agent}/{sweep_setting(scale)}" for agent in ["aerr", *baselines] for scale in scales]
+    else:
+        runs = [f"aerr/{s}" for s in _names(args.settings, SETTINGS, parser, "--settings")]
+        runs += [f"{b}/{s}" for b in baselines for s in _names(args.baseline_settings, SETTINGS, parser,
+                                                                  "--baseline-settings")]
     t0 = time.time()
     args.out.mkdir(parents=True, exist_ok=True)
     out_file = str(args.out / f"episodes_seed{args.seed}.jsonl")
@@ -158,7 +243,17 @@ def main() -> None:
     spawn = multiprocessing.get_context("spawn")  # fresh workers: the thread limits apply before numpy loads
     with ProcessPoolExecutor(args.workers, mp_context=spawn, initializer=single_threaded_worker) as pool:
         rows = [row for result in pool.map(run_setting, jobs) for row in result]
-    print(json.dumps(_rounded(report(rows, runs, args, t0))))
+    if not scales:
+        print(json.dumps(_rounded(report(rows, runs, args, t0))))
+        return
+    figures = report(rows, runs, args, t0, sweep_setting(0) if 0 in scales else "perfect")
+    sweep = sweep_figures(figures["runs"], ["aerr", *baselines], scales)
+    n = max((e["episodes"] or 0 for entries in sweep.values() for e in entries), default=0)
+    title = (f"SR against perception noise: houses {args.seed}–{args.seed + args.houses - 1}, {n} episodes, "
+             f"{args.width}×{args.height} px")
+    figures |= {"sweep": sweep, "sweep_files": write_sweep(sweep, args.out, args.seed, title)}
+    print(sweep_table(sweep), end="")
+    print(json.dumps(_rounded(figures)))
 
 
 if __name__ == "__main__":

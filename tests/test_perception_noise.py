@@ -36,6 +36,8 @@ from aerrnav.agent.perception_noise import (
     RoomNoise,
     ScorerNoise,
     TaggerNoise,
+    scaled_noise,
+    scaled_preset,
 )
 from aerrnav.agent.priors import DEFAULT_PRIORS
 from pydantic import ValidationError
@@ -258,6 +260,25 @@ def test_the_noisy_detector_run_keeps_its_levels() -> None:
     assert not noise.seen_dependent and noise.persistent_false_share == 0.0
     realistic = REALISTIC.detector
     assert realistic is not None and realistic.seen_dependent and realistic.persistent_false_share > 0
+
+
+# ---------------------------------------------------------------- scaled noise (sweeps)
+def test_scaled_noise() -> None:
+    realistic = PerceptionNoise(preset="realistic")
+    assert scaled_preset(realistic, 1.0) == REALISTIC.resolved().model_copy(update={"preset": "none"})
+    zero = scaled_preset(realistic, 0.0)
+    assert zero.detector is not None and zero.detector.miss_probability == 0 == zero.detector.persistent_false_share
+    assert zero.rooms is not None and zero.rooms.confidence_scale == 1.0 and zero.scorer is not None
+    assert zero.scorer.sigma == 0.0
+    big = scaled_preset(realistic, 4.0)
+    assert big.detector is not None and big.detector.miss_probability == 1.0  # clipped to its bound
+    assert all(sum(row.values()) <= 1 + 1e-9 for row in big.detector.confusion.values())  # renormalised
+    assert big.tagger is not None and big.tagger.spurious_rate == pytest.approx(1.2)
+    assert big.rooms is not None and 0 < big.rooms.confidence_scale < RoomNoise().confidence_scale
+    half = scaled_noise(DoorframeNoise(), 0.5)
+    assert half == DoorframeNoise(miss_probability=0.1, false_rate=0.025)
+    with pytest.raises(ValueError):
+        scaled_noise(DoorframeNoise(), -1.0)
 
 
 # ---------------------------------------------------------------- perturb_regions (pure)
