@@ -108,6 +108,7 @@ def map_sequence(sequence_dir: str | Path, out_dir: str | Path, config: MapperCo
         for k in tqdm(range(n), disable=not show_progress, desc="mapping", unit="frame"):
             frame = sequence.frame(k)
             mapper.step(frame.depth_m, frame.K, next(poses) if tracker is not None else frame.T_world_cam, frame.rgb)
+    mapper.join_flights()  # a flight seen from both ends, in parts: one staircase with both entries
     ate = rpe = None
     if estimated and len(truth) == len(estimated):
         ate = absolute_trajectory_error(np.array(estimated), np.array(truth))["rmse_m"]

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from aerrnav.mapping3d.doors import DoorConfig, DoorDetection, detect_doors, merge_doors
+from aerrnav.mapping3d.flights import FlightConfig, join_flights
 from aerrnav.mapping3d.floors import FloorConfig, FloorLevel, FloorRegistry, levels_from_surfaces
 from aerrnav.mapping3d.frame_check import check_frame
 from aerrnav.mapping3d.grid import GridFrame
@@ -43,6 +44,11 @@ class MapperConfig(BaseModel):
     tsdf: TsdfConfig = Field(default_factory=TsdfConfig)
     floors: FloorConfig = Field(default_factory=FloorConfig)
     stairs: StairConfig = Field(default_factory=StairConfig)
+    flights: FlightConfig = Field(
+        default_factory=FlightConfig,
+        description="Joining the parts of one flight when a run's map is finished (Mapper.join_flights, called by "
+                    "the offline mapping; the per-frame step never joins).",
+    )
     doors: DoorConfig = Field(default_factory=DoorConfig)
     layers: LayerConfig = Field(default_factory=LayerConfig)
     fuse_tsdf: bool = Field(default=True, description="Keep the TSDF (off: layers only, for planning-only runs).")
@@ -247,6 +253,18 @@ class Mapper:
         before = len(layers.doors)
         layers.doors = merge_doors(layers.doors, found)
         return layers.doors[before:] if len(layers.doors) > before else []
+
+    def join_flights(self) -> int:
+        """Join the partial detections of each flight (mapping3d/flights.py), on a finished map; returns how
+        many detections the joins removed. The per-frame step does not call this."""
+        if self.surfaces is None or len(self.stairs) < 2:
+            return 0
+        before = len(self.stairs)
+        self.stairs = join_flights(self.stairs, self.floors, self.surfaces.frame.cell_m, self.config.flights)
+        if len(self.stairs) < before:
+            self._paint_stairs()
+            log.info("stairs: %d partial detections joined into %d", before, len(self.stairs))
+        return before - len(self.stairs)
 
     # -- products -------------------------------------------------------------------------
     def stairs_from(self, floor_id: int) -> list[StairDetection]:
