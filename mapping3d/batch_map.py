@@ -44,6 +44,7 @@ class MappingRun:
     loop_closure: bool = False
     loops_found: int | None = None  # verified loop edges (loop closure on)
     loops_kept: int | None = None  # of those, kept by the pose graph's line process
+    stair_parts_joined: int = 0  # detections that Mapper.join_flights merged into others (whole flights)
 
 
 def map_sequence(sequence_dir: str | Path, out_dir: str | Path, config: MapperConfig | None = None,
@@ -108,7 +109,7 @@ def map_sequence(sequence_dir: str | Path, out_dir: str | Path, config: MapperCo
         for k in tqdm(range(n), disable=not show_progress, desc="mapping", unit="frame"):
             frame = sequence.frame(k)
             mapper.step(frame.depth_m, frame.K, next(poses) if tracker is not None else frame.T_world_cam, frame.rgb)
-    mapper.join_flights()  # a flight seen from both ends, in parts: one staircase with both entries
+    joined = mapper.join_flights()  # a flight seen from both ends, in parts: one staircase with both entries
     ate = rpe = None
     if estimated and len(truth) == len(estimated):
         ate = absolute_trajectory_error(np.array(estimated), np.array(truth))["rmse_m"]
@@ -120,7 +121,7 @@ def map_sequence(sequence_dir: str | Path, out_dir: str | Path, config: MapperCo
                      rpe["trans_rmse_m"] if rpe else None, rpe["rot_rmse_deg"] if rpe else None,
                      tracking_s / len(estimated) if estimated else None,
                      tracking_cpu_s / len(estimated) if estimated else None,
-                     loops_found is not None, loops_found, loops_kept)
+                     loops_found is not None, loops_found, loops_kept, joined)
     log.info("mapped %d frames (%d used): %d floors, %d stairs, %d doors%s", run.frames, run.frames_used, run.floors,
              run.stairs, run.doors, f", odometry ATE {ate:.3f} m" if ate is not None else "")
     return run

@@ -200,7 +200,7 @@ def test_map_sequence_writes_the_joined_flight(tmp_path: Path) -> None:
         for k, obs in enumerate(frames):
             writer.write(0.1 * k, obs.rgb, obs.depth_m, obs.T_world_cam)
     run = map_sequence(tmp_path / "seq", tmp_path / "map", MapperConfig(fuse_tsdf=False))
-    assert run.stairs == 1
+    assert (run.stairs, run.stair_parts_joined) == (1, 1)
     (stair,) = json.loads((tmp_path / "map" / "stairs.json").read_text())
     assert _entry_error(stair["bottom_entry_xyz_m"], truth.bottom_entry_xyz) < ENTRY_M
     assert _entry_error(stair["top_entry_xyz_m"], truth.top_entry_xyz) < ENTRY_M
