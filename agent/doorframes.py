@@ -250,7 +250,7 @@ def perturb_regions(
         for k, (s, e, kind, _) in enumerate(bands):
             if s <= centre < e and kind != "door":
                 fs, fe = max(s, false_door[0]), min(e, false_door[1])
-                pieces = [[s, fs, "side", None], [fs, fe, "door", None], [fe, e, "side", None]]
+                pieces: list[list[Any]] = [[s, fs, "side", None], [fs, fe, "door", None], [fe, e, "side", None]]
                 bands[k : k + 1] = [p for p in pieces if p[1] > p[0]]
                 break
     merged: list[list[Any]] = []

@@ -14,7 +14,7 @@ def depth_to_rgb(depth_m: NDArray[np.float32], max_depth_m: float = 5.0) -> NDAr
     import cv2
 
     scaled = np.clip(depth_m / max_depth_m * 255.0, 0, 255).astype(np.uint8)
-    rgb = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)[:, :, ::-1].copy()
+    rgb: NDArray[np.uint8] = np.ascontiguousarray(cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)[:, :, ::-1])
     rgb[depth_m <= 0] = 0
     return rgb
 
