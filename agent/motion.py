@@ -19,7 +19,7 @@ from aerrnav.agent.step_context import StepContext
 from aerrnav.datasets.env import Action, AgentBody
 from aerrnav.mapping3d.layers import FloorLayers
 from aerrnav.planning.follower import WaypointFollower
-from aerrnav.planning.paths import free_run_m, shortest_path, traversable_mask
+from aerrnav.planning.paths import free_run_m, path_length_m, shortest_path, traversable_mask
 from aerrnav.planning.recovery import is_stuck
 from numpy.typing import NDArray
 
@@ -177,7 +177,30 @@ class Motion:
             self.state.contacts_cleared += 1
             traversable = traversable_mask(layers, allow_unknown=allow_unknown, stairs=stairs)
             path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=snap)
+        if path is not None and layers.contact_counts and self.config.contact_max_detour_m is not None:
+            path = self._unless_contact_detour(ctx, layers, path, goal_xy, allow_unknown, stairs)
         self._keep(ctx, path, goal_xy, allow_unknown)
+        return path
+
+    def _unless_contact_detour(self, ctx: StepContext, layers: FloorLayers, path: NDArray[np.float64],
+                               goal_xy: NDArray[np.float64], allow_unknown: bool, stairs: bool) -> NDArray[np.float64]:
+        """`path`, or the path with the bump contacts cleared when `path` is longer by more than
+        `contact_max_detour_m` (the contacts then stay cleared)."""
+        limit = self.config.contact_max_detour_m
+        assert limit is not None
+        length = path_length_m(path)
+        if length <= math.dist(ctx.xy, goal_xy) + limit:  # no detour that long is possible
+            return path
+        kept = dict(layers.contact_counts)
+        layers.clear_contacts()
+        free = self._without_pinches(ctx, layers, traversable_mask(layers, allow_unknown=allow_unknown, stairs=stairs))
+        bare = shortest_path(free, layers.frame, ctx.xy, goal_xy, snap_m=self.config.snap_m)
+        if bare is not None and length > path_length_m(bare) + limit:
+            log.info("step %d: a %.1f m detour around %d contact cells; contacts cleared", ctx.step,
+                     length - path_length_m(bare), len(kept))
+            self.state.contacts_cleared += 1
+            return bare
+        layers.restore_contacts(kept)
         return path
 
     def _keep(self, ctx: StepContext, path: NDArray[np.float64] | None, goal_xy: NDArray[np.float64],

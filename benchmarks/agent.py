@@ -77,16 +77,17 @@ def make_episodes(seed: int, houses: int, per_house: int, share: float, width: i
     return out
 
 
-def run_house(job: tuple[int, list, str, int, int, str, str | None]) -> list[dict]:
+def run_house(job: tuple[int, list, str, int, int, str, str | None, dict | None]) -> list[dict]:
     """Run one preset on one house's episodes; per-episode dicts (also appended to the JSONL file).
-    With a records folder, each episode's step records go to `<folder>/<run>/<episode id>.jsonl`."""
+    With a records folder, each episode's step records go to `<folder>/<run>/<episode id>.jsonl`;
+    overrides: a partial AerrConfig laid over every preset (`--overrides`)."""
     from aerrnav.agent.evaluation import run_episode
     from aerrnav.agent.factory import make_aerr_agent
     from aerrnav.agent.records import write_records
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.simulator import EmbeddedSim
 
-    house_seed, episodes, run_name, width, height, out_file, records_dir = job
+    house_seed, episodes, run_name, width, height, out_file, records_dir, overrides = job
     logging.getLogger("aerrnav").setLevel(logging.ERROR)
     if os.environ.get("OMP_NUM_THREADS") == "1":
         import cv2
@@ -97,7 +98,7 @@ def run_house(job: tuple[int, list, str, int, int, str, str | None]) -> list[dic
     sim = EmbeddedSim(scene, _sim_config(width, height))
     rows = []
     for episode in episodes:
-        agent = make_aerr_agent(scene, preset, noisy, house_seed)
+        agent = make_aerr_agent(scene, preset, noisy, house_seed, overrides=overrides)
         run = run_episode(sim, agent, episode, 0.1)
         compute = [r.compute_ms for r in agent.records]
         row = run.result.to_dict() | {"run": run_name, "house": house_seed, "agent_step_ms": statistics.median(compute),
@@ -180,6 +181,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out/bench_agent"), help="Folder for the per-episode JSONL.")
     parser.add_argument("--records", type=Path, default=None,
                         help="Folder for each episode's per-step records (JSONL; dev split only: the test split is not traced).")
+    parser.add_argument("--overrides", type=parse_overrides, default=None,
+                        help="A partial agent config laid over every run's preset, as YAML or JSON (for example "
+                             "'{slow_thinking: {hold_radius_m: 2.5}}'): a switch tried on the dev split.")
     parser.add_argument("--summarize", type=Path, default=None,
                         help="Only report on an existing per-episode JSONL (a run cut short): the houses every run finished.")
     args = parser.parse_args()
@@ -198,7 +202,8 @@ def main() -> None:
     houses = make_episodes(args.seed, args.houses, args.episodes, args.inter_floor_share, args.width, args.height)
     # House by house, every run on it: a run cut short still compares the runs on the same episodes.
     records = None if args.records is None else str(args.records)
-    jobs = [(seed, episodes, run, args.width, args.height, out_file, records) for seed, episodes in houses for run in runs]
+    jobs = [(seed, episodes, run, args.width, args.height, out_file, records, args.overrides)
+            for seed, episodes in houses for run in runs]
     spawn = multiprocessing.get_context("spawn")  # fresh workers: the thread limits apply before numpy loads
     with ProcessPoolExecutor(args.workers, mp_context=spawn, initializer=single_threaded_worker) as pool:
         results = [row for rows in pool.map(run_house, jobs) for row in rows]
@@ -207,6 +212,19 @@ def main() -> None:
         timing = timing_pass(houses[0][0], houses[0][1][: args.timing_episodes], ["aerr", "greedy_value"],
                              args.width, args.height)
     report(results, runs, args, t0, timing)
+
+
+def parse_overrides(text: str) -> dict:
+    """`--overrides`: a YAML (or JSON) mapping, checked against AerrConfig on the first agent built."""
+    import yaml
+
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise argparse.ArgumentTypeError(f"not YAML: {e}") from e
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"a mapping of config sections is needed, got {text!r}")
+    return value
 
 
 def resolve_split(args: argparse.Namespace) -> None:
@@ -273,6 +291,7 @@ def report(results: list[dict], runs: list[str], args: argparse.Namespace, t0: f
         print(f"{name}: {value:.2f}")
     figures = {
         "split": getattr(args, "split", None),
+        "overrides": getattr(args, "overrides", None),
         "first_house_seed": args.seed, "houses": args.houses,
         "episodes": summaries.get("aerr", {}).get("episodes", 0),
         "inter_floor_share": (summaries["aerr"]["inter_floor_episodes"] / max(1, summaries["aerr"]["episodes"]))

@@ -236,6 +236,13 @@ class FloorLayers:
         self._changed()
         return n
 
+    def restore_contacts(self, contact_counts: dict[tuple[int, int], int]) -> None:
+        """Put back contacts `clear_contacts` took (its `contact_counts` copied before)."""
+        for cell, added in contact_counts.items():
+            self.obstacle_counts[cell] += added
+            self.contact_counts[cell] = self.contact_counts.get(cell, 0) + added
+        self._changed()
+
     def clear_stairs(self) -> None:
         self.stairs[:] = False
         self._changed()

@@ -165,6 +165,40 @@ def test_contacts_that_seal_the_agent_in_are_forgotten_when_no_path_is_left(worl
     assert not layers.obstacle[60, 60] and layers.obstacle[59, 40] and layers.obstacle[60, 10]
 
 
+@pytest.mark.parametrize("limit_m", [None, 4.0])
+def test_a_contact_in_a_doorway_is_forgotten_when_the_way_around_is_long(world, limit_m) -> None:
+    """`contact_max_detour_m`: a wall at x = 3 m with a 0.8 m doorway and, 5 m off, a 1.2 m gap.
+    A contact sealing the doorway leaves a 10 m way round through the gap: with the switch the
+    contact is cleared and the path goes through the doorway; without it, the path goes round."""
+    agent, obs = warmed_agent(world)
+    motion = agent.parts.motion
+    motion.config = motion.config.model_copy(update={"contact_max_detour_m": limit_m})
+    motion.state.path = None
+    layers = empty_layers((120, 200))
+    layers.explored[:] = True
+    layers.obstacle_counts[60, :] = 5  # a wall across x = 3.0 m ...
+    layers.obstacle_counts[60, 52:68] = 0  # ... with a 0.8 m doorway at y = 2.6–3.4 ...
+    layers.obstacle_counts[60, 150:174] = 0  # ... and a 1.2 m gap at y = 7.5–8.7
+    layers.add_contact(np.array([3.025, 3.025]))  # a bump marked in the doorway
+    move = motion.move_to(synthetic_context(obs, layers, (2.0, 3.0)), np.array([4.0, 3.0]))
+    path = motion.state.path
+    assert move.action is not None and path is not None
+    through_doorway = bool((np.abs(path.path_xy[:, 1] - 3.0) < 0.5).all())
+    assert through_doorway == (limit_m is not None)
+    assert (motion.state.contacts_cleared == 1) == (limit_m is not None)
+    assert bool(layers.contact_counts) == (limit_m is None) and layers.obstacle[60, 60] == (limit_m is None)
+
+
+def test_contacts_taken_back_can_be_restored(world) -> None:
+    layers = empty_layers((40, 40))
+    layers.add_contact(np.array([1.025, 1.025]))
+    layers.obstacle_counts[20, 20] += 1  # a depth point binned there later
+    before, kept = layers.obstacle_counts.copy(), dict(layers.contact_counts)
+    assert layers.clear_contacts() == 1 and not layers.obstacle[20, 20]
+    layers.restore_contacts(kept)
+    assert np.array_equal(layers.obstacle_counts, before) and layers.contact_counts == kept and layers.inflated[20, 20]
+
+
 def test_off_the_stairs_the_follower_keeps_clear_of_a_flight_but_may_step_off_it(world) -> None:
     agent, obs = warmed_agent(world)
     ctx = context(agent, obs)
