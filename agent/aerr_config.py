@@ -258,6 +258,14 @@ class ClimbConfig(_Section):
         description="Steps on a staircase without reaching a new height before the climb counts as failed.",
     )
     max_total_steps: int = Field(default=150, ge=1, description="Steps on a staircase before the climb counts as failed.")
+    walk_to_foot: bool = Field(
+        default=False,
+        description="Beyond the paper. While still on the floor it leaves and farther than foot_reach_m from the "
+                    "line's entry, the agent walks there by a path that keeps off the flight, then climbs. "
+                    "Addresses a climb begun beside a flight (the entry moved as the map refined a flight first "
+                    "seen side-on), where heading straight for the next tread runs into the flight's side.",
+    )
+    foot_reach_m: float = Field(default=0.35, gt=0, description="The entry counts as reached this close (m).")
     level_max_steps: int = Field(
         default=6, ge=0,
         description="Steps on the new floor's level spent walking toward the line's end before the climb counts "

@@ -37,6 +37,7 @@ class ClimbState:
     best_z_m: float | None = None  # the foot height furthest along the climb so far (m)
     progress_step: int = 0  # the climb step it was reached at
     scanned_z_m: list[float] = field(default_factory=list)  # foot heights (m) a landing scan was made at
+    at_foot: bool = False  # the line's entry reached, or no path there (`ClimbConfig.walk_to_foot`)
 
 
 def last_run_axis(treads_xy: NDArray[np.float64], run_treads: int,
@@ -144,6 +145,21 @@ class ClimbMode:
             s.scanned_z_m.append(ctx.foot_z_m)
             s.scan_turns_left = c.landing_scan_turns
 
+    def _walk_to_foot(self, ctx: StepContext, line: NDArray[np.float64]) -> Action | None:
+        """`ClimbConfig.walk_to_foot`: one step of a path (off the flight) to the line's entry while the
+        agent is on the floor it leaves and not there yet; None once there (or with no path)."""
+        s, c = self.state, self.config
+        if not c.walk_to_foot or s.at_foot or s.from_floor is None or ctx.floor_id != s.from_floor:
+            return None
+        level_m = self.mapper.floor_registry.get(s.from_floor).z_m
+        if abs(ctx.foot_z_m - level_m) > 0.1 or math.dist(ctx.xy, line[0]) <= c.foot_reach_m:
+            s.at_foot = True
+            return None
+        move = self.motion.move_to(ctx, line[0], stairs=False)
+        if move.action is None:
+            s.at_foot = True
+        return move.action
+
     def step(self, ctx: StepContext) -> Act:
         s, c = self.state, self.config
         assert s.stair is not None
@@ -181,6 +197,8 @@ class ClimbMode:
                 s.scan_turns_left -= 1
                 return act(Action.TURN_LEFT)
             s.scan_turns_left = 0
+        if (foot := self._walk_to_foot(ctx, line)) is not None:
+            return act(foot)
         aim = aim_point(line, ctx.xy, arrived, AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)])
         bearing = ctx.bearing_rad(aim)
         if abs(bearing) > 0.5 * math.radians(self.turn_deg):

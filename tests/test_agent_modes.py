@@ -421,6 +421,33 @@ def test_climb_arrives_or_fails(world) -> None:
     _covers(Mode.CLIMB, Event.CLIMB_FAILED)
 
 
+@pytest.mark.parametrize("walk_to_foot", [False, True])
+def test_a_climb_begun_beside_the_flight_walks_to_its_foot_first(world, walk_to_foot) -> None:
+    """`ClimbConfig.walk_to_foot`: the entry 1 m behind the agent, the first tread ahead of it. On,
+    the agent plans a path to the entry (kept as the motion's path) and is not at the foot yet; once
+    it stands at the entry, it follows the line. Off, it heads for the tread at once."""
+    agent, obs = warmed_agent(world)
+    ctx = context(agent, obs)
+    x0, y0 = float(ctx.xy[0]), float(ctx.xy[1])
+    box = stair_at(ctx.xy + np.array([0.3, 0.0]), ctx.floor_id, None)
+    entry = (x0 - math.cos(ctx.yaw), y0 - math.sin(ctx.yaw), 0.0)
+    tread = np.array([[x0 + 0.5 * math.cos(ctx.yaw), y0 + 0.5 * math.sin(ctx.yaw), 0.17]])
+    stair = StairDetection(ctx.floor_id, None, box.footprint_xy_m, box.cells_ij, entry, None,
+                           0.0, 0.0, 0.17, 0.28, 1, (0.17, 0.17), 0.9, tread)
+    agent.parts.modes[Mode.CLIMB].config = agent.config.climb.model_copy(update={"walk_to_foot": walk_to_foot})
+    agent.parts.motion.state.path = None
+    climb = _climb_from(agent, ctx, stair, ctx.floor_id, steps=1)
+    action = climb.step(ctx).action
+    path = agent.parts.motion.state.path
+    if not walk_to_foot:
+        assert path is None and action == Action.MOVE_FORWARD, "straight on toward the tread ahead"
+        return
+    assert not climb.state.at_foot and action is not None
+    assert path is not None and math.dist(path.goal_xy, entry[:2]) < 1e-6
+    climb.step(dataclasses.replace(ctx, xy=np.array(entry[:2])))
+    assert climb.state.at_foot
+
+
 def test_a_climb_never_aims_back_at_a_tread_it_has_passed(world) -> None:
     agent, obs = warmed_agent(world)
     ctx = context(agent, obs)
