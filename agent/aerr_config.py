@@ -266,6 +266,15 @@ class ClimbConfig(_Section):
                     "seen side-on), where heading straight for the next tread runs into the flight's side.",
     )
     foot_reach_m: float = Field(default=0.35, gt=0, description="The entry counts as reached this close (m).")
+    follow_refined_flight: bool = Field(
+        default=False,
+        description="Beyond the paper. The flight climbed is, each step, the mapped staircase of the floor left "
+                    "with a tread nearest the agent's feet (within refined_flight_reach_m, in 3D), not the one "
+                    "whose centre lies within 1.5 m of the first's. Addresses an L or U flight mapped part by "
+                    "part while the agent is on it: its centre moves past 1.5 m and the climb follows the stale, "
+                    "partial tread line, extrapolated into the landing's wall.",
+    )
+    refined_flight_reach_m: float = Field(default=1.0, gt=0, description="See follow_refined_flight (m).")
     level_max_steps: int = Field(
         default=6, ge=0,
         description="Steps on the new floor's level spent walking toward the line's end before the climb counts "

@@ -145,6 +145,21 @@ class ClimbMode:
             s.scanned_z_m.append(ctx.foot_z_m)
             s.scan_turns_left = c.landing_scan_turns
 
+    def _refined_flight(self, ctx: StepContext, stair: StairDetection) -> StairDetection:
+        """The mapped staircase standing for `stair` now: with `follow_refined_flight`, the one of the
+        floor left with a tread nearest the agent's feet (within `refined_flight_reach_m`); else, or with
+        none, the first whose centre is within 1.5 m of `stair`'s (`stair` itself when none is)."""
+        c, feet = self.config, np.array([ctx.xy[0], ctx.xy[1], ctx.foot_z_m])
+        if c.follow_refined_flight:
+            gaps = [(float(np.linalg.norm(st.treads_xyz_m - feet, axis=1).min()), k)
+                    for k, st in enumerate(self.mapper.stairs)
+                    if st.treads_xyz_m is not None and len(st.treads_xyz_m)
+                    and self.state.from_floor in (st.lower_floor_id, st.upper_floor_id)]
+            if gaps and (best := min(gaps))[0] <= c.refined_flight_reach_m:
+                return self.mapper.stairs[best[1]]
+        fresh = [st for st in self.mapper.stairs if math.dist(st.center_xy_m, stair.center_xy_m) < 1.5]
+        return fresh[0] if fresh else stair
+
     def _walk_to_foot(self, ctx: StepContext, line: NDArray[np.float64]) -> Action | None:
         """`ClimbConfig.walk_to_foot`: one step of a path (off the flight) to the line's entry while the
         agent is on the floor it leaves and not there yet; None once there (or with no path)."""
@@ -165,9 +180,7 @@ class ClimbMode:
         assert s.stair is not None
         s.steps += 1
         arrived = self._arrived(ctx)
-        fresh = [st for st in self.mapper.stairs if math.dist(st.center_xy_m, s.stair.center_xy_m) < 1.5]
-        if fresh:  # the map refines the flight while the agent climbs
-            s.stair = fresh[0]
+        s.stair = self._refined_flight(ctx, s.stair)  # the map refines the flight while the agent climbs
         going_up = s.from_floor == s.stair.lower_floor_id
         line = climb_line(s.stair, going_up, c.overshoot_m, c.run_direction_treads)
         s.level_steps = s.level_steps + 1 if arrived else 0

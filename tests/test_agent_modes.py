@@ -448,6 +448,29 @@ def test_a_climb_begun_beside_the_flight_walks_to_its_foot_first(world, walk_to_
     assert climb.state.at_foot
 
 
+@pytest.mark.parametrize("follow", [False, True])
+def test_a_climb_follows_the_flight_as_the_map_refines_it(world, follow) -> None:
+    """`ClimbConfig.follow_refined_flight`: the flight first mapped as its upper run only (centre 2 m
+    off); later as a whole, its first tread at the agent's feet. On, the climb takes the whole flight;
+    off, it keeps the partial one (no centre within 1.5 m)."""
+    agent, obs = warmed_agent(world)
+    ctx = context(agent, obs)
+    x0, y0, z0, floor = float(ctx.xy[0]), float(ctx.xy[1]), ctx.foot_z_m, ctx.floor_id
+    box = stair_at(ctx.xy, floor, None)
+    upper_run = np.array([[x0 + 2.0 + 0.3 * k, y0 + 2.0, z0 + 1.02 + 0.17 * k] for k in range(3)])
+    partial = StairDetection(floor, None, box.footprint_xy_m + 2.0, box.cells_ij, (x0 + 1.7, y0 + 2.0, 0.0), None,
+                             0.0, 0.0, 0.17, 0.3, 3, (0.17, 0.51), 0.9, upper_run)
+    whole_treads = np.vstack([[[x0, y0 + 0.3 * k, z0 + 0.17 * k] for k in range(6)], upper_run])
+    whole = StairDetection(floor, None, box.footprint_xy_m, box.cells_ij, (x0, y0 - 0.3, 0.0), None,
+                           0.0, 0.0, 0.17, 0.3, 9, (0.17, 1.53), 0.9, whole_treads)
+    assert math.dist(partial.center_xy_m, whole.center_xy_m) > 1.5
+    agent.parts.modes[Mode.CLIMB].config = agent.config.climb.model_copy(update={"follow_refined_flight": follow})
+    climb = _climb_from(agent, ctx, partial, floor, steps=1)
+    agent.parts.mapper.stairs = [whole]
+    climb.step(ctx)  # the feet on the whole flight's first tread
+    assert climb.state.stair is (whole if follow else partial)
+
+
 def test_a_climb_never_aims_back_at_a_tread_it_has_passed(world) -> None:
     agent, obs = warmed_agent(world)
     ctx = context(agent, obs)
