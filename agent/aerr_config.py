@@ -161,12 +161,6 @@ class SlowThinkingConfig(_Section):
                     "doorframe is the next room, and a far frontier in its bearing lies in a room behind it.",
     )
     hold_steps: int = Field(default=20, ge=1, description="Steps the reasoner's chosen frontier is kept.")
-    hold_radius_m: float = Field(
-        default=1.0, gt=0,
-        description="While the choice is kept, the frontier nearest the chosen one within this distance (m) "
-                    "stands for it. Beyond the paper when over 1 m: addresses a choice lost in its first steps, "
-                    "when the doorway it lies at opens up and the frontier recedes into the room behind.",
-    )
     trigger: Literal["door_pixels", "map_doors"] = Field(
         default="door_pixels",
         description="Where the doorframes that split the view come from. door_pixels: the semantic image's "

@@ -281,8 +281,10 @@ class ExploreMode:
         ctx.scored_frontiers = [(f.xy_m, float(j)) for f, j in zip(frontiers, J, strict=True)]
         alpha, beta = alpha_beta(er, c.objective)
         terms = {"alpha": alpha, "beta": beta, "ER": er, "U_share": n_union / max(1, n_union + n_explored)}
-        if c.use_reasoner and s.goal is not None and (k := self.slow.held_frontier(s.goal.xy_m, xy)) is not None:
-            return FrontierChoice(k, frontiers[k].xy_m, float(J[k]), True)
+        if c.use_reasoner and s.goal is not None and self.slow.holding():
+            near = [k for k, f in enumerate(frontiers) if math.dist(f.xy_m, s.goal.xy_m) <= 1.0]
+            if near:
+                return FrontierChoice(near[0], frontiers[near[0]].xy_m, float(J[near[0]]), True)
         choice = None
         if c.use_reasoner and self.slow.due(ctx.step) and (k := self.slow.choose(ctx, frontiers, d)) is not None:
             choice = FrontierChoice(k, frontiers[k].xy_m, float(J[k]), False)

@@ -43,19 +43,6 @@ class SlowThinking:
         self.state.hold_left -= 1
         return True
 
-    def held_frontier(self, chosen_xy: tuple[float, float], frontiers_xy: NDArray[np.float64]) -> int | None:
-        """While the reasoner's choice is kept (`holding`, one step of the hold counted): the index of the
-        frontier (of (N, 2) `frontiers_xy`, m) standing for the one chosen at `chosen_xy`, the nearest
-        within `hold_radius_m` (the first within 1 m at the paper's 1 m); else None."""
-        if not self.holding():
-            return None
-        gap_m = np.hypot(*(np.asarray(frontiers_xy, float).reshape(-1, 2) - np.asarray(chosen_xy)).T)
-        radius = self.config.hold_radius_m
-        near = np.flatnonzero(gap_m <= radius)
-        if near.size == 0:
-            return None
-        return int(near[np.argmin(gap_m[near])]) if radius > 1.0 else int(near[0])
-
     def due(self, step: int) -> bool:
         last = self.state.last_call_step
         return last is None or step - last >= self.config.cooldown_steps

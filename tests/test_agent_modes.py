@@ -373,24 +373,6 @@ def test_slow_thinking_offers_only_frontiers_near_enough(world, monkeypatch) -> 
     assert slow.holding() and not slow.due(ctx.step)
 
 
-@pytest.mark.parametrize("radius_m", [1.0, 2.5])
-def test_slow_thinking_holds_the_frontier_standing_for_its_choice(world, radius_m) -> None:
-    """While held, the chosen frontier is followed as it recedes: the nearest within `hold_radius_m`
-    (the first within 1 m at 1 m); after `hold_steps`, or with none that near, nothing is held."""
-    from aerrnav.agent.slow_thinking import SlowThinking
-
-    agent, _ = warmed_agent(world)
-    config = agent.config.slow_thinking.model_copy(update={"hold_radius_m": radius_m, "hold_steps": 3})
-    slow = SlowThinking(config, agent.backends)
-    frontiers_xy = np.array([[5.0, 0.9], [5.0, 0.5], [5.0, 2.0]])
-    assert slow.held_frontier((5.0, 0.0), frontiers_xy) is None, "no choice made yet"
-    slow.state.hold_left = config.hold_steps
-    assert slow.held_frontier((5.0, 0.0), frontiers_xy) == (0 if radius_m == 1.0 else 1)
-    assert slow.held_frontier((5.0, 3.9), frontiers_xy) == (None if radius_m == 1.0 else 2)
-    assert slow.held_frontier((5.0, 0.0), frontiers_xy) is not None
-    assert slow.held_frontier((5.0, 0.0), frontiers_xy) is None, "the hold is over"
-
-
 def _climb_from(agent, ctx, stair: StairDetection, from_floor: int | None, steps: int = 0):
     agent.parts.mapper.stairs = [stair]
     agent.parts.handoff.climb = ClimbOrder(stair, from_floor)
