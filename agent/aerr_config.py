@@ -330,6 +330,12 @@ class NavigateConfig(_Section):
                     "crosses no mapped obstacle: addresses a STOP beside the target on the far side of a wall, "
                     "passed on the way to the approach cell.",
     )
+    reach_needs_clear_line: bool = Field(
+        default=False,
+        description="Beyond the paper. The STOP where the path ends within reach_m (as close as the map lets the "
+                    "agent get) also needs the clear line of stop_needs_clear_line; without it the target is set "
+                    "aside (unreachable_retries). Addresses a STOP at an approach cell on the far side of a wall.",
+    )
     max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
     keep_approach_steps: int = Field(default=4, ge=1, description="Steps the chosen approach cell is kept.")
     reach_m: float = Field(
