@@ -88,7 +88,7 @@ class MotionConfig(_Section):
                     "when it is the only way.",
     )
     contact_max_detour_m: float | None = Field(
-        default=None, gt=0,
+        default=4.0, gt=0,
         description="Beyond the paper. A new path longer than the same path with the bump contacts forgotten by "
                     "more than this (m) is not taken: the contacts are cleared, as when there is no path at all "
                     "(None: only then). Addresses a doorway sealed by a contact from a bump at its jamb, whose "
@@ -253,7 +253,7 @@ class ClimbConfig(_Section):
     )
     max_total_steps: int = Field(default=150, ge=1, description="Steps on a staircase before the climb counts as failed.")
     walk_to_foot: bool = Field(
-        default=False,
+        default=True,
         description="Beyond the paper. While still on the floor it leaves and farther than foot_reach_m from the "
                     "line's entry, the agent walks there by a path that keeps off the flight, then climbs. "
                     "Addresses a climb begun beside a flight (the entry moved as the map refined a flight first "
@@ -261,7 +261,7 @@ class ClimbConfig(_Section):
     )
     foot_reach_m: float = Field(default=0.35, gt=0, description="The entry counts as reached this close (m).")
     follow_refined_flight: bool = Field(
-        default=False,
+        default=True,
         description="Beyond the paper. The flight climbed is, each step, the mapped staircase of the floor left "
                     "with a tread nearest the agent's feet (within refined_flight_reach_m, in 3D), not the one "
                     "whose centre lies within 1.5 m of the first's. Addresses an L or U flight mapped part by "
@@ -329,12 +329,6 @@ class NavigateConfig(_Section):
         description="Beyond the paper. STOP within stop_radius_m only where the line to the target's nearest point "
                     "crosses no mapped obstacle: addresses a STOP beside the target on the far side of a wall, "
                     "passed on the way to the approach cell.",
-    )
-    reach_needs_clear_line: bool = Field(
-        default=False,
-        description="Beyond the paper. The STOP where the path ends within reach_m (as close as the map lets the "
-                    "agent get) also needs the clear line of stop_needs_clear_line; without it the target is set "
-                    "aside (unreachable_retries). Addresses a STOP at an approach cell on the far side of a wall.",
     )
     max_steps: int = Field(default=80, ge=1, description="Steps to reach a target before it is rejected.")
     keep_approach_steps: int = Field(default=4, ge=1, description="Steps the chosen approach cell is kept.")

@@ -69,8 +69,8 @@ class NavigateMode:
             self.give_up(ctx)
         if move.action is not None:
             return act(move.action)
-        if target.distance_xy_m(ctx.xy) <= c.reach_m and self._in_sight(ctx, target, c.reach_needs_clear_line):
-            return emit(Event.REACHED)  # as close as the map lets it get
+        if target.distance_xy_m(ctx.xy) <= c.reach_m:  # as close as the map lets it get
+            return emit(Event.REACHED)
         return self._no_way(ctx, target)
 
     def _within_reach(self, ctx: StepContext, target: TargetCandidate) -> bool:
@@ -78,12 +78,7 @@ class NavigateMode:
         c = self.config.navigate
         if target.distance_xy_m(ctx.xy) > c.stop_radius_m or not target.faces(ctx.xy, c.approach_side_max_deg)[0]:
             return False
-        return self._in_sight(ctx, target, c.stop_needs_clear_line)
-
-    @staticmethod
-    def _in_sight(ctx: StepContext, target: TargetCandidate, needs_clear_line: bool) -> bool:
-        """Whether the line to the target's nearest point crosses no mapped obstacle (True when not needed)."""
-        return not needs_clear_line or ctx.layers is None or bool(clear_lines(ctx.layers, target, ctx.xy)[0])
+        return not c.stop_needs_clear_line or ctx.layers is None or bool(clear_lines(ctx.layers, target, ctx.xy)[0])
 
     def _no_way(self, ctx: StepContext, target: TargetCandidate) -> Act:
         """No way to the target now: set aside (`NavigateConfig.unreachable_retries`), else rejected."""

@@ -616,37 +616,6 @@ def test_no_stop_beside_the_target_through_a_mapped_wall(world, clear_line: bool
         assert answer == emit(Event.REACHED)
 
 
-@pytest.mark.parametrize("clear_line", [True, False])
-def test_no_stop_at_the_end_of_the_way_through_a_mapped_wall(world, clear_line: bool) -> None:
-    """A sofa seen over a closed wall: its approach cell lies beside the wall, within reach_m of it.
-    There, with `reach_needs_clear_line`, it is set aside instead of stopped at."""
-    from aerrnav.agent.targets import TargetCandidate
-
-    agent, obs = warmed_agent(world)
-    layers = empty_layers()
-    layers.explored[:] = True
-    layers.obstacle_counts[:, 100] = 5  # a wall across y = 5.0 m, no doorway
-    layers.obstacle_counts[98:112, 106] = 5  # the sofa
-    sofa = TargetCandidate(0, "sofa", np.array([[4.9, 5.3, 0.4], [5.5, 5.3, 0.4]]), 0, seen_from_xy=[(5.2, 4.0)])
-    sofa.views = {1, 2, 3}
-    agent.parts.targets.candidates.append(sofa)
-    navigate = agent.parts.modes[Mode.NAVIGATE]
-    section = navigate.config.navigate.model_copy(update={"reach_needs_clear_line": clear_line})
-    navigate.config = navigate.config.model_copy(update={"navigate": section})
-    navigate.state.target = sofa
-    ctx = synthetic_context(obs, layers, (5.2, 4.4))
-    for _ in range(30):  # to the approach cell, beside the wall
-        answer = navigate.step(ctx)
-        if answer.action is None:
-            break
-        path = agent.parts.motion.state.path
-        assert path is not None
-        ctx = synthetic_context(obs, layers, tuple(path.goal_xy))
-    assert sofa.distance_xy_m(ctx.xy) <= navigate.config.navigate.reach_m
-    assert answer == emit(Event.TARGET_REJECTED if clear_line else Event.REACHED)
-    assert (sofa.set_asides == 1) == clear_line
-
-
 def test_without_reminiscing_exploration_changes_floors_by_a_stair_frontier(world, monkeypatch) -> None:
     agent, obs = warmed_agent(world, "exp", steps=14)
     ctx = context(agent, obs)
