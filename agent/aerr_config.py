@@ -8,10 +8,9 @@ here and a description naming the class of failure it addresses.
 Ablations and baselines are presets of this one config (`PRESETS`), never copied policies:
 - `aerr`: the full method (EXP with fast/slow thinking + REC + REM), Table 4 (f);
 - `exp`, `exp_rec`, `exp_rem`: the paper's Table 3 strategy combinations;
-- `semantic_only`, `uncertainty_only`, `fixed_no_mllm`, `fixed_mllm`, `dynamic_no_mllm`:
-  Table 4 (a)–(e);
-- `nearest_frontier`: the closest frontier, stairs when the floor is exhausted;
-- `greedy_value`: VLFM-like, the frontier of highest semantic value, stairs when exhausted.
+- `semantic_only`, `uncertainty_only`, `fixed_no_mllm`, `fixed_mllm`, `dynamic_no_mllm`: Table 4 (a)–(e);
+- `nearest_frontier` (the closest frontier) and `greedy_value` (VLFM-like: the frontier of highest
+  semantic value), each taking stairs when its floor is exhausted.
 """
 
 from __future__ import annotations
@@ -89,10 +88,9 @@ class MotionConfig(_Section):
     )
     contact_max_detour_m: float | None = Field(
         default=4.0, gt=0,
-        description="Beyond the paper. A new path longer than the same path with the bump contacts forgotten by "
-                    "more than this (m) is not taken: the contacts are cleared, as when there is no path at all "
-                    "(None: only then). Addresses a doorway sealed by a contact from a bump at its jamb, whose "
-                    "detour runs through unknown space that turns out to be walls, costing hundreds of steps.",
+        description="Beyond the paper. A path longer by more than this (m) than with the bump contacts forgotten "
+                    "clears them, as no path does (None: only then). Addresses a doorway sealed by a contact at "
+                    "its jamb, the detour running through unknown space that turns out to be walls.",
     )
 
 
@@ -109,10 +107,9 @@ class ExploreConfig(_Section):
     )
     floor_budget_steps: int = Field(
         default=150, ge=0,
-        description="Beyond the paper. Exploration steps on a floor after which, once a staircase to an unexplored "
-                    "floor (or a stair sighting) is known, the agent reminisces and changes floors; 0: only when no "
-                    "frontiers remain, as the paper states. Addresses a 500-step budget spent on the start floor "
-                    "of an inter-floor episode.",
+        description="Beyond the paper. Exploration steps on a floor after which, a staircase to an unexplored floor "
+                    "(or a stair sighting) known, the agent reminisces and changes floors; 0: only with no frontier "
+                    "left, as in the paper. Addresses the step budget spent on the start floor of an inter-floor one.",
     )
     floor_change_min_steps_left: int = Field(
         default=100, ge=0,
@@ -123,9 +120,8 @@ class ExploreConfig(_Section):
     floor_budget_share_of_steps_left: float | None = Field(
         default=0.5, gt=0, le=1,
         description="Beyond the paper. A floor's budget is at most this share of the steps left after its first "
-                    "exploration step, less floor_change_min_steps_left (None: floor_budget_steps on every "
-                    "floor): addresses a floor reached late (the middle one of three, the target two floors "
-                    "from the start) whose full budget ends after the last floor change could start.",
+                    "exploration step, less floor_change_min_steps_left (None: floor_budget_steps everywhere): "
+                    "addresses a floor reached late, whose full budget ends after the last floor change could start.",
     )
     stair_frontiers: bool = Field(
         default=True,
@@ -163,10 +159,9 @@ class SlowThinkingConfig(_Section):
     hold_steps: int = Field(default=20, ge=1, description="Steps the reasoner's chosen frontier is kept.")
     trigger: Literal["door_pixels", "map_doors"] = Field(
         default="door_pixels",
-        description="Where the doorframes that split the view come from. door_pixels: the semantic image's "
-                    "door-frame pixels (ground truth; `split_by_doorframes`); map_doors: the doors the map's "
-                    "geometric detector found on this floor (mapping3d/doors.py), projected into the image "
-                    "(`split_by_map_doors`; no semantic image read, so it works with any perception backend).",
+        description="Where the doorframes splitting the view come from. door_pixels: the semantic image's door-frame "
+                    "pixels (`split_by_doorframes`); map_doors: this floor's geometric doors (mapping3d/doors.py) "
+                    "projected into the image (`split_by_map_doors`; with any perception backend).",
     )
     map_doors: MapDoorView = Field(
         default_factory=MapDoorView, description="When a map door is in view (trigger map_doors).",
@@ -198,9 +193,8 @@ class ReminisceConfig(_Section):
     sighting_frontiers: bool = Field(
         default=True,
         description="Beyond the paper. Stage 2 without a mapped flight walks to the floor frontiers beside the stair "
-                    "sightings, nearest first, and looks around there: addresses flights seen only side-on or from "
-                    "behind (a U staircase's upper flight hides the lower one's treads), whose foot lies at the edge "
-                    "of the unknown stairwell.",
+                    "sightings, nearest first, and looks around: addresses flights seen only side-on or from behind "
+                    "(a U flight hides the other's treads), whose foot lies at the edge of the unknown stairwell.",
     )
     sighting_frontier_radius_m: float = Field(
         default=1.0, gt=0, description="Unknown cells this close to a stair sighting start its stairwell (m)."
@@ -254,19 +248,17 @@ class ClimbConfig(_Section):
     max_total_steps: int = Field(default=150, ge=1, description="Steps on a staircase before the climb counts as failed.")
     walk_to_foot: bool = Field(
         default=True,
-        description="Beyond the paper. While still on the floor it leaves and farther than foot_reach_m from the "
-                    "line's entry, the agent walks there by a path that keeps off the flight, then climbs. "
-                    "Addresses a climb begun beside a flight (the entry moved as the map refined a flight first "
-                    "seen side-on), where heading straight for the next tread runs into the flight's side.",
+        description="Beyond the paper. On the floor it leaves and over foot_reach_m from the line's entry, the agent "
+                    "walks there by a path off the flight first. Addresses a climb begun beside a flight (its "
+                    "entry moved as the map refined it), heading for the next tread into the flight's side.",
     )
     foot_reach_m: float = Field(default=0.35, gt=0, description="The entry counts as reached this close (m).")
     follow_refined_flight: bool = Field(
         default=True,
-        description="Beyond the paper. The flight climbed is, each step, the mapped staircase of the floor left "
-                    "with a tread nearest the agent's feet (within refined_flight_reach_m, in 3D), not the one "
-                    "whose centre lies within 1.5 m of the first's. Addresses an L or U flight mapped part by "
-                    "part while the agent is on it: its centre moves past 1.5 m and the climb follows the stale, "
-                    "partial tread line, extrapolated into the landing's wall.",
+        description="Beyond the paper. The flight climbed is, each step, the mapped staircase of the floor left with "
+                    "a tread nearest the agent's feet (3D, within refined_flight_reach_m), before the one with its "
+                    "centre within 1.5 m of the first's. Addresses an L or U flight mapped part by part as the "
+                    "agent climbs: a stale partial line, extrapolated into the landing's wall.",
     )
     refined_flight_reach_m: float = Field(default=1.0, gt=0, description="See follow_refined_flight (m).")
     level_max_steps: int = Field(
@@ -286,8 +278,7 @@ class ClimbConfig(_Section):
         default=True,
         description="Beyond the paper. Blocked on the flight with no mapped tread beyond the agent's height, it turns "
                     "in place (once per height) until the map shows one: addresses L and U staircases, whose next "
-                    "flight starts beside or behind the landing and is not in view while the agent faces the first "
-                    "flight's direction.",
+                    "flight, beside or behind the landing, is out of view while the agent faces the first's way.",
     )
     landing_scan_turns: int = Field(default=12, ge=1, description="Turns of a landing scan at most (12 × 30°: a full turn).")
 

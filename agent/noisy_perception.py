@@ -14,9 +14,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from aerrnav.agent.detector_noise import DetectorNoise
 from aerrnav.agent.doorframes import ImageRegion, perturb_regions
 from aerrnav.agent.embedded_perception import (
-    DetectorNoise,
     SemanticDetector,
     SemanticRoomClassifier,
     SemanticScorer,

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from aerrnav.agent.embedded_perception import DetectorNoise
+from aerrnav.agent.detector_noise import DetectorNoise
 from aerrnav.agent.noise_draws import NoiseDraws as NoiseDraws  # re-exported: the wrappers' draws
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from pydantic.fields import FieldInfo

@@ -463,6 +463,7 @@ def test_a_climb_never_aims_back_at_a_tread_it_has_passed(world) -> None:
     stair = StairDetection(ctx.floor_id, None, box.footprint_xy_m, box.cells_ij, (x0 - 0.6, y0 + 0.4, 0.0), None,
                            0.0, 0.0, 0.2, 0.6, 2, (0.2, 0.4), 0.9, treads)
     climb = _climb_from(agent, ctx, stair, ctx.floor_id, steps=5)
+    climb.state.at_foot = True  # on the flight already (`walk_to_foot` is done)
     assert climb.step(dataclasses.replace(ctx, yaw=math.atan2(0.4, 0.5))) == act(Action.MOVE_FORWARD)
 
 
@@ -479,6 +480,7 @@ def test_a_climb_past_the_mapped_end_walks_on(world) -> None:
                            0.0, 0.0, 0.2, 0.5, 2, (0.2, 0.4), 0.9, treads)
     assert climb_line(stair, True, agent.config.climb.overshoot_m)[-1][0] < x0 - 0.35
     climb = _climb_from(agent, ctx, stair, ctx.floor_id, steps=5)
+    climb.state.at_foot = True  # on the flight already (`walk_to_foot` is done)
     assert climb.step(dataclasses.replace(ctx, yaw=0.0)) == act(Action.MOVE_FORWARD)
 
 

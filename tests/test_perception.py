@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 from aerrnav.agent.commonsense_reasoner import CommonsenseReasoner
+from aerrnav.agent.detector_noise import DetectorNoise
 from aerrnav.agent.doorframes import split_by_doorframes
 from aerrnav.agent.embedded_perception import (
-    DetectorNoise,
     SemanticDetector,
     SemanticRoomClassifier,
     SemanticScorer,

@@ -10,15 +10,13 @@ import math
 import numpy as np
 import pytest
 from aerrnav.agent.config import ConfigError, PerceptionBackendConfig, RunConfig, load_config
+from aerrnav.agent.detector_noise import DetectorNoise, occluded_share, seen_miss_probability
 from aerrnav.agent.doorframes import ImageRegion, perturb_regions, split_by_doorframes
 from aerrnav.agent.embedded_perception import (
-    DetectorNoise,
     SemanticDetector,
     SemanticRoomClassifier,
     SemanticScorer,
     SemanticTagger,
-    occluded_share,
-    seen_miss_probability,
 )
 from aerrnav.agent.noisy_perception import (
     DoorframeNoiser,
