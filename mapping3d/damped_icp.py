@@ -1,0 +1,109 @@
+"""Point-to-plane alignment of two depth frames that stays put where the geometry says nothing.
+
+Open3D's dense odometry gives up ("singular 6x6 system") when a frame sees one plane, or a
+few parallel ones: a wall filling the view at the top of a flight, a corridor's walls. Such
+a view still fixes part of the motion (a wall seen head on fixes the distance to it and the
+turn away from it) and leaves the rest free. Here the Gauss-Newton step is damped towards the
+start, so the free part stays at the start (the coarse search's or the motion prior's guess)
+and the fixed part comes from the depth:
+
+    normals_prev = normals_from_depth(depth_prev, K)                  # cross product of neighbours
+    for each iteration:
+        q = T @ points_cur;  pixel of q in prev -> point p, normal n     # projective association
+        r = n . (q - p);  J = [n, q x n]                                 # point to plane
+        (J^T J + lambda N I) dxi = -J^T r - lambda N xi                  # xi: the motion made so far
+        T = exp(dxi) @ T
+
+Frames: the camera frame of frames.py (OpenCV); T is T_prev_cur. Everything here is pure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def points_from_depth(depth_m: NDArray[np.floating], K: FloatArray) -> FloatArray:
+    """(H, W, 3) camera-frame points of every pixel (0 where the depth is invalid)."""
+    height, width = depth_m.shape
+    v, u = np.mgrid[0:height, 0:width]
+    z = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, 0.0).astype(float)
+    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
+
+
+def normals_from_depth(depth_m: NDArray[np.floating], K: FloatArray, max_jump_m: float = 0.05,
+                       max_jump_per_m: float = 0.15) -> FloatArray:
+    """(H, W, 3) unit normals facing the camera, from the cross product of the right and lower
+    neighbours' differences; zero where a neighbour is invalid or differs in depth by more than
+    `max_jump_m` + `max_jump_per_m` x depth (an edge; a floor seen at a grazing angle steps
+    by about a tenth of its depth from row to row)."""
+    points = points_from_depth(depth_m, K)
+    z = points[..., 2]
+    normals = np.zeros_like(points)
+    dx = points[:-1, 1:] - points[:-1, :-1]
+    dy = points[1:, :-1] - points[:-1, :-1]
+    cross = np.cross(dx, dy)
+    norm = np.linalg.norm(cross, axis=-1)
+    ok = ((z[:-1, :-1] > 0) & (z[:-1, 1:] > 0) & (z[1:, :-1] > 0) & (norm > 1e-12)
+          & (np.abs(dx[..., 2]) < max_jump_m + max_jump_per_m * z[:-1, :-1])
+          & (np.abs(dy[..., 2]) < max_jump_m + max_jump_per_m * z[:-1, :-1]))
+    n = np.where(ok[..., None], cross / np.maximum(norm, 1e-12)[..., None], 0.0)
+    facing = np.einsum("hwc,hwc->hw", n, points[:-1, :-1]) > 0  # towards the camera: n . p < 0
+    normals[:-1, :-1] = np.where(facing[..., None], -n, n)
+    return normals
+
+
+def se3_exp(xi: FloatArray) -> FloatArray:
+    """4x4 transform of the twist xi = (translation (3), rotation vector (3)) (first-order
+    translation coupling: the steps here are small)."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(xi[3:]).as_matrix()
+    T[:3, 3] = xi[:3]
+    return T
+
+
+def damped_point_to_plane(points_cur: FloatArray, depth_prev_m: NDArray[np.floating], K: FloatArray,
+                          T_start: FloatArray, damping: float = 1e-3, iterations: int = 15,
+                          outlier_m: float = 0.1) -> tuple[FloatArray, int]:
+    """T_prev_cur aligning `points_cur` (N, 3, current camera) onto the previous depth frame by
+    point-to-plane Gauss-Newton from `T_start`, each step damped by `damping` x (inliers) towards
+    `T_start` (a motion the depth leaves free stays at the start); and the last step's inlier count.
+    Pairs farther than `outlier_m` along the normal are not used."""
+    normals = normals_from_depth(depth_prev_m, K)
+    points_prev = points_from_depth(depth_prev_m, K)
+    height, width = depth_prev_m.shape
+    T = np.array(T_start, dtype=float)
+    xi_total = np.zeros(6)
+    inliers = 0
+    for _ in range(iterations):
+        q = points_cur @ T[:3, :3].T + T[:3, 3]
+        z = q[:, 2]
+        in_front = z > 1e-3
+        z_safe = np.where(in_front, z, 1.0)
+        u = np.rint(q[:, 0] / z_safe * K[0, 0] + K[0, 2]).astype(np.int64)
+        v = np.rint(q[:, 1] / z_safe * K[1, 1] + K[1, 2]).astype(np.int64)
+        inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        u, v = np.where(inside, u, 0), np.where(inside, v, 0)
+        n, p = normals[v, u], points_prev[v, u]
+        residual = np.einsum("nc,nc->n", n, q - p)
+        use = inside & (np.abs(n).sum(axis=1) > 0) & (np.abs(residual) < outlier_m)
+        inliers = int(use.sum())
+        if inliers < 6:
+            break
+        J = np.concatenate([n[use], np.cross(q[use], n[use])], axis=1)
+        lam = damping * inliers
+        H = J.T @ J + lam * np.eye(6)
+        g = J.T @ residual[use] + lam * xi_total
+        step = -np.linalg.solve(H, g)
+        T = se3_exp(step) @ T
+        xi_total = xi_total + step
+        if np.abs(step).max() < 1e-6:
+            break
+    return T, inliers
+
+
+__all__ = ["damped_point_to_plane", "normals_from_depth", "points_from_depth", "se3_exp"]

@@ -1,0 +1,52 @@
+"""mapping3d/damped_icp.py: point-to-plane alignment of depth frames that keeps the start where
+the geometry says nothing (the fallback of rgbd_odometry.py where Open3D's solve is singular)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from aerrnav.mapping3d.damped_icp import damped_point_to_plane, normals_from_depth, points_from_depth, se3_exp
+from aerrnav.mapping3d.trajectory import rotation_angle_deg
+
+from tests.planes import ROOM, WALL, K, motion, plane_depth
+
+
+def test_normals_of_a_floor_face_the_camera() -> None:
+    depth = plane_depth([ROOM[0]], np.eye(4))
+    normals = normals_from_depth(depth, K)
+    valid = np.abs(normals).sum(axis=-1) > 0
+    assert valid.mean() > 0.3
+    assert np.allclose(normals[valid], [0.0, -1.0, 0.0], atol=1e-6)  # up, towards the camera above it
+
+
+def test_se3_exp_of_zero_is_identity_and_rotation_vector_is_kept() -> None:
+    assert np.allclose(se3_exp(np.zeros(6)), np.eye(4))
+    T = se3_exp(np.array([0.1, 0.0, 0.0, 0.0, np.radians(10.0), 0.0]))
+    assert float(rotation_angle_deg(T[:3, :3])) == pytest.approx(10.0) and T[0, 3] == pytest.approx(0.1)
+
+
+def test_damped_point_to_plane_recovers_a_motion_in_a_room_corner() -> None:
+    T_true = motion((0.05, 0.02, 0.15), 4.0)
+    depth_prev, depth_cur = plane_depth(ROOM, np.eye(4)), plane_depth(ROOM, T_true)
+    points_cur = points_from_depth(depth_cur, K)[depth_cur > 0]
+    T, inliers = damped_point_to_plane(points_cur, depth_prev, K, np.eye(4), iterations=30)
+    error = np.linalg.inv(T_true) @ T
+    assert inliers > 1000
+    assert np.linalg.norm(error[:3, 3]) < 0.01 and float(rotation_angle_deg(error[:3, :3])) < 0.3
+
+
+def test_damped_point_to_plane_keeps_the_guess_where_a_wall_says_nothing() -> None:
+    # Facing a wall: the distance to it is fixed, a slide along it is not; the slide stays at the
+    # guess's, the distance comes from the depth.
+    T_true = motion((0.0, 0.0, 0.3))
+    depth_prev, depth_cur = plane_depth(WALL, np.eye(4)), plane_depth(WALL, T_true)
+    points_cur = points_from_depth(depth_cur, K)[depth_cur > 0]
+    guess = motion((0.12, 0.0, 0.25))  # within the outlier distance along the normal
+    T, _ = damped_point_to_plane(points_cur, depth_prev, K, guess, iterations=30)
+    assert T[2, 3] == pytest.approx(0.3, abs=0.01)  # along the normal: from the depth
+    assert T[0, 3] == pytest.approx(0.12, abs=0.01)  # along the wall: the guess's
+
+
+def test_damped_point_to_plane_without_points_returns_the_start() -> None:
+    T, inliers = damped_point_to_plane(np.zeros((0, 3)), np.zeros((60, 80), np.float32), K, motion((0, 0, 0.2)))
+    assert inliers == 0 and np.allclose(T, motion((0, 0, 0.2)))
