@@ -32,7 +32,14 @@ class MotionSearchConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    shrink_px: int = Field(default=4, ge=1, description="Images are sampled every n-th pixel for the search (px).")
+    shrink_px: int = Field(
+        default=4, ge=1, description="The current frame's points are sampled every n-th pixel for the search (px).")
+    previous_shrink_px: int = Field(
+        default=1, ge=1,
+        description="They are scored against every n-th pixel of the previous frame (px). 1: full resolution. "
+                    "On a shrunk previous frame 'no motion' scores above the true motion: only it carries "
+                    "pixels exactly onto pixel centres, any other resamples the edges (a stair step one tread "
+                    "on: 0.90 against 0.69 at 4 px).")
     max_yaw_deg: float = Field(default=45.0, ge=0, description="Yaw candidates span +- this (deg).")
     yaw_step_deg: float = Field(default=7.5, gt=0, description="Yaw grid step (deg).")
     forward_m: tuple[float, ...] = Field(
@@ -97,9 +104,16 @@ def candidate_motions(yaw_deg: NDArray[np.floating], forward_m: NDArray[np.float
 
 def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours_cur: NDArray[np.float32],
                          depth_prev_m: NDArray[np.float32], colour_prev: NDArray[np.float32], K: FloatArray,
-                         config: MotionSearchConfig) -> FloatArray:
+                         config: MotionSearchConfig, of_overlap: bool = False, min_overlap: float = 0.2) -> FloatArray:
     """(M,) fraction of `points_cur` that each candidate T_prev_cur (M, 4, 4) carries onto a pixel
-    of the previous frame with matching depth and colour (config tolerances)."""
+    of the previous frame with matching depth and colour (config tolerances).
+
+    With `of_overlap`, the fraction of those carried inside the previous image instead (a pixel
+    without depth there disagrees), and 0 where fewer than `min_overlap` of them land inside.
+    Why: counted over all points, a motion that brings more of the view into the previous
+    image scores higher wherever the surfaces it brings in are featureless, so a 30 deg turn in
+    place scores higher with a slide of 0.1-0.6 m than without (0.60 against 0.57 of all points;
+    0.996 against 0.997 of those inside)."""
     if len(points_cur) == 0:
         return np.zeros(len(T_prev_cur))
     points_prev = np.einsum("mij,nj->mni", T_prev_cur[:, :3, :3], points_cur) + T_prev_cur[:, None, :3, 3]
@@ -114,7 +128,11 @@ def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours
     depth_there = depth_prev_m[v, u]
     depth_ok = np.abs(depth_there - z) < config.depth_tolerance_m + config.depth_tolerance_per_m * z
     colour_ok = np.abs(colour_prev[v, u] - colours_cur[None]).max(axis=-1) < config.colour_tolerance
-    return np.asarray((inside & (depth_there > 0) & depth_ok & colour_ok).mean(axis=1), dtype=float)
+    agree = (inside & (depth_there > 0) & depth_ok & colour_ok).sum(axis=1)
+    if not of_overlap:
+        return np.asarray(agree / points_cur.shape[0], dtype=float)
+    overlap = inside.sum(axis=1)
+    return np.where(overlap >= min_overlap * points_cur.shape[0], agree / np.maximum(overlap, 1), 0.0)
 
 
 def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floating], rgb_cur: NDArray[np.uint8],
@@ -122,15 +140,15 @@ def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floatin
                    extra_candidates: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Every T_prev_cur of the grid (plus `extra_candidates`, (E, 4, 4), such as the last motion),
     best first, (M, 4, 4), and their scores (M,); all score 0 when the current frame has no depth."""
-    depth_prev, colour_prev, K_small = shrink_rgbd(rgb_prev, depth_prev_m, K, config.shrink_px)
-    depth_cur, colour_cur, _ = shrink_rgbd(rgb_cur, depth_cur_m, K, config.shrink_px)
+    depth_prev, colour_prev, K_prev = shrink_rgbd(rgb_prev, depth_prev_m, K, config.previous_shrink_px)
+    depth_cur, colour_cur, K_small = shrink_rgbd(rgb_cur, depth_cur_m, K, config.shrink_px)
     points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_small, config.max_points)
     n_yaw = int(np.floor(config.max_yaw_deg / config.yaw_step_deg))
     yaw_deg = config.yaw_step_deg * np.arange(-n_yaw, n_yaw + 1)
     candidates = candidate_motions(yaw_deg, np.array(config.forward_m), np.array(config.up_m))
     if extra_candidates is not None:
         candidates = np.concatenate([np.asarray(extra_candidates, dtype=float).reshape(-1, 4, 4), candidates])
-    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_small, config)
+    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_prev, config)
     order = np.argsort(-scores, kind="stable")
     return candidates[order], scores[order]
 
@@ -158,10 +176,27 @@ def distinct_hypotheses(ranked: FloatArray, scores: FloatArray, count: int, min_
     return ranked[kept]
 
 
+def distinct_translations(ranked: FloatArray, scores: FloatArray, count: int, min_distance_m: float,
+                          min_score_ratio: float) -> FloatArray:
+    """Up to `count` of the ranked motions, best first, each moved at least `min_distance_m` from
+    those kept before it (whatever their turn) and scored at least `min_score_ratio` of the best
+    (K, 4, 4). Why: a flight of stairs seen one tread on looks as from the last, and a corridor
+    one step on as from where it was, so "no motion" and the true step both score high; the turn
+    hypotheses alone would not offer the step to the check."""
+    kept = [0]
+    for i in range(1, len(ranked)):
+        if len(kept) >= count or scores[i] < min_score_ratio * scores[0]:
+            break
+        if np.linalg.norm(ranked[kept, :3, 3] - ranked[i, :3, 3], axis=1).min() >= min_distance_m:
+            kept.append(i)
+    return ranked[kept]
+
+
 __all__ = [
     "MotionSearchConfig",
     "candidate_motions",
     "distinct_hypotheses",
+    "distinct_translations",
     "projective_agreement",
     "ranked_motions",
     "sample_points",

@@ -2,10 +2,20 @@
 
 Per frame (`RgbdOdometry.register`):
 
-    guesses = initial_motions(previous frame, this frame)              # search / constant velocity / identity
+    ranked = ranked_motions(previous frame, this frame)                # coarse search (or constant velocity / identity)
+    guesses = distinct_hypotheses(ranked)                              # distinct turns
     refined = [rgbd_odometry_multi_scale(cur -> prev, from g) for g in guesses]  # dense, 3-level pyramid
-    T_prev_cur = most_supported(translation_variants(refined, guesses, last motion))  # no unsupported slide
+    steps = distinct_translations(ranked) + (last motion, robot prior)           # distinct moves
+    T_prev_cur = most_supported(translation_variants(refined, guesses + steps), prior)  # no unsupported slide
+    T_prev_cur = most_supported(rgbd_odometry_multi_scale(from T_prev_cur), T_prev_cur)  # re-refined if new
     T_world_cam = T_world_prev @ T_prev_cur
+
+The check (`most_supported`) scores every candidate by how many of the current frame's points
+land on a pixel of the previous frame with matching depth and colour, at the previous frame's
+full resolution: on a shrunk previous frame "no motion" is favoured, because only it maps
+pixels exactly onto pixel centres while any other motion resamples the edges. Candidates
+within `prior_tie_score` of the best are tied, and the tie goes to the one nearest the robot
+motion prior (`motion_prior`).
 
 Frames. Open3D's odometry works in the camera frame of frames.py (OpenCV: x right, y down,
 z forward) and returns `source_to_target`, the transform taking source-camera points into the
@@ -13,8 +23,9 @@ target camera; with source = current and target = previous frame that is T_prev_
 current camera's pose in the previous camera's frame. Depth goes in as float32 metres
 (depth_scale 1), colour as float32 in [0, 1].
 
-Where Open3D's solver meets a singular system (a frame seeing one plane, or nothing) the
-guess is kept and the frame counted in `failed_frames`.
+Where Open3D's solver meets a singular system (a frame seeing one plane, or nothing) the frame
+is counted in `failed_frames` and solved by damped point-to-plane from the guess instead
+(damped_icp.py), which takes from the depth what it fixes and keeps the rest of the guess.
 """
 
 from __future__ import annotations
@@ -26,11 +37,13 @@ import numpy as np
 from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
     distinct_hypotheses,
+    distinct_translations,
     projective_agreement,
     ranked_motions,
     sample_points,
     shrink_rgbd,
 )
+from aerrnav.mapping3d.trajectory import rotation_angle_deg
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -44,6 +57,7 @@ log = logging.getLogger(__name__)
 
 DenseMethod = Literal["point_to_plane", "hybrid", "intensity"]
 InitialMotion = Literal["search", "constant_velocity", "identity"]
+MotionPrior = Literal["unicycle", "constant_velocity"]
 
 
 class RgbdOdometryConfig(BaseModel):
@@ -67,11 +81,44 @@ class RgbdOdometryConfig(BaseModel):
     depth_huber_m: float = Field(default=0.05, gt=0, description="Huber width of the depth residual (m).")
     intensity_huber: float = Field(default=0.1, gt=0, description="Huber width of the intensity residual ([0, 1]).")
     check_shrink_px: int | None = Field(
-        default=2, ge=1,
-        description="Check of the refined motions at every n-th pixel (None: off, the first guess's is kept): "
-                    "the dense solve's translation is kept only where the images agree better with it than "
-                    "with the search's or the last motion's (px).")
-    check_points: int = Field(default=20000, ge=10, description="Points the translation check scores (count).")
+        default=1, ge=1,
+        description="Check of the refined motions on every n-th pixel of the previous frame (None: off, the "
+                    "first guess's is kept): the dense solve's translation is kept only where the images agree "
+                    "better with it than with the search's, the last motion's or the prior's (px). 1: full "
+                    "resolution, where 'no motion' has no resampling advantage at edges.")
+    check_points: int = Field(default=5000, ge=10, description="Points of the current frame the check scores (count).")
+    check_of_overlap: bool = Field(
+        default=True, description="The check scores the fraction of points agreeing among those a motion carries "
+                                  "inside the previous image, not among all (motion_search.projective_agreement).")
+    translations: int = Field(
+        default=4, ge=0, description="Search motions with distinct translations offered to the check as well, "
+                                     "with the refined turn (count; 0: off).")
+    step_hypotheses: int = Field(
+        default=1, ge=0, description="Of those, the best ones at least `translation_min_distance_m` from every "
+                                     "turn guess are refined too, as guesses of their own (count).")
+    translation_min_distance_m: float = Field(
+        default=0.1, ge=0, description="Those translations are at least this far apart (m).")
+    translation_min_score: float = Field(
+        default=0.7, ge=0, le=1, description="... and score at least this fraction of the search's best.")
+    rerefine: bool = Field(
+        default=True, description="Where the check keeps a motion the dense solve did not end at (another "
+                                  "translation), solve again from it and keep that unless the images disagree more.")
+    motion_prior: MotionPrior = Field(
+        default="unicycle",
+        description="Tie-break among motions the check scores alike (no prior of magnitude beyond that): "
+                    "'unicycle', a ground robot that turns in place or moves on as on its last straight motion; "
+                    "'constant_velocity', the last motion's translation.")
+    prior_tie_score: float = Field(
+        default=0.002, ge=0, description="Check scores within this of the best are a tie (fraction of points).")
+    fallback: Literal["damped", "guess"] = Field(
+        default="damped",
+        description="Where Open3D's solve is singular (one plane in view): damped point-to-plane from the guess "
+                    "(damped_icp.py: what the depth fixes from it, the rest from the guess), or the guess.")
+    fallback_shrink_px: int = Field(default=2, ge=1, description="The fallback works on every n-th pixel (px).")
+    fallback_damping: float = Field(
+        default=1e-3, ge=0, description="The fallback's damping towards the guess (per inlier, unitless).")
+    turn_min_deg: float = Field(
+        default=10.0, ge=0, description="Unicycle prior: a motion turning more than this is a turn in place (deg).")
     hypotheses: int = Field(
         default=2, ge=1, description="Search guesses refined, each turned from the others (count); the one the "
                                      "images agree with best is kept.")
@@ -124,15 +171,49 @@ def initial_pose(initial_T_world_cam: FloatArray | None) -> FloatArray:
 
 def most_supported(candidates: FloatArray, previous: tuple[NDArray[np.uint8], NDArray[np.floating]],
                    current: tuple[NDArray[np.uint8], NDArray[np.floating]], K: FloatArray,
-                   search: MotionSearchConfig, shrink_px: int, max_points: int) -> FloatArray:
-    """The first of the candidate motions T_prev_cur (M, 4, 4) with which the images agree best
-    (motion_search.projective_agreement with the `search` tolerances, on up to `max_points`
-    pixels every `shrink_px`)."""
+                   search: MotionSearchConfig, shrink_px: int, max_points: int,
+                   prior: FloatArray | None = None, tie_score: float = 0.0, of_overlap: bool = False) -> FloatArray:
+    """The candidate motion T_prev_cur (M, 4, 4) with which the images agree best
+    (motion_search.projective_agreement with the `search` tolerances: up to `max_points` points
+    of the current frame's pixels against the previous frame's every `shrink_px`-th pixel).
+    Candidates within `tie_score` of the best tie; the tie goes to the one whose translation is
+    nearest `prior`'s (a 4x4 motion), or without a prior to the first. `of_overlap`: scored
+    among the points each carries inside the previous image (projective_agreement)."""
     depth_prev, colour_prev, K_small = shrink_rgbd(previous[0], previous[1], K, shrink_px)
-    depth_cur, colour_cur, _ = shrink_rgbd(current[0], current[1], K, shrink_px)
-    points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_small, max_points)
-    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_small, search)
-    return np.asarray(candidates[int(np.flatnonzero(scores >= scores.max())[0])], dtype=float)
+    depth_cur, colour_cur, K_cur = shrink_rgbd(current[0], current[1], K, 1)
+    points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_cur, max_points)
+    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_small, search,
+                                  of_overlap)
+    tied = np.flatnonzero(scores >= scores.max() - tie_score)
+    if prior is not None and len(tied) > 1:
+        tied = tied[np.argsort(np.linalg.norm(candidates[tied, :3, 3] - prior[:3, 3], axis=1), kind="stable")]
+    return np.asarray(candidates[int(tied[0])], dtype=float)
+
+
+def damped_fallback(depth_m: NDArray[np.floating], depth_prev_m: NDArray[np.floating], K: FloatArray,
+                    guess: FloatArray, shrink_px: int, max_points: int, damping: float,
+                    outlier_m: float) -> FloatArray:
+    """T_prev_cur by damped point-to-plane (damped_icp.py) of up to `max_points` points of the
+    current depth onto the previous depth, both every `shrink_px`-th pixel, from `guess`: what
+    the depth fixes comes from it, the rest stays at the guess."""
+    from aerrnav.mapping3d.damped_icp import damped_point_to_plane
+
+    empty = np.zeros((*np.shape(depth_m), 3), np.uint8)
+    depth_prev, _, K_small = shrink_rgbd(empty, depth_prev_m, K, shrink_px)
+    depth_cur, colour_cur, _ = shrink_rgbd(empty, depth_m, K, shrink_px)
+    points_cur, _ = sample_points(depth_cur, colour_cur, K_small, max_points)
+    T_prev_cur, _ = damped_point_to_plane(points_cur, depth_prev, K_small, guess, damping, outlier_m=outlier_m)
+    return T_prev_cur
+
+
+def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min_deg: float) -> FloatArray:
+    """The motion a ground robot that turns in place and otherwise moves on as on its last straight
+    motion `T_last_straight` would make with `T_prev_cur`'s rotation: no translation when that
+    turns more than `turn_min_deg`, else the last straight motion's translation (4x4)."""
+    prior = np.array(T_prev_cur, dtype=float)
+    turning = float(rotation_angle_deg(prior[:3, :3])) > turn_min_deg
+    prior[:3, 3] = 0.0 if turning else np.asarray(T_last_straight, dtype=float)[:3, 3]
+    return prior
 
 
 def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray, ...]) -> FloatArray:
@@ -161,6 +242,7 @@ class RgbdOdometry:
         self.config = config or RgbdOdometryConfig()
         self.T_world_cam = initial_pose(initial_T_world_cam)
         self.T_prev_cur_last = np.eye(4)
+        self.T_last_straight = np.eye(4)  # the last motion that did not turn (unicycle prior)
         self.frames = 0
         self.failed_frames = 0
         self._previous: tuple[NDArray[np.uint8], NDArray[np.floating], o3d.t.geometry.RGBDImage] | None = None
@@ -174,25 +256,55 @@ class RgbdOdometry:
         if self._previous is not None:
             rgb_prev, depth_prev, image_prev = self._previous
             c = self.config
-            guesses = initial_motions(c.initial_motion, (rgb_prev, depth_prev), (rgb, depth_m), K,
-                                      self.T_prev_cur_last, c.search, c.hypotheses, c.hypothesis_min_turn_deg,
-                                      c.hypothesis_min_score)
-            refined = [self._refine(image, image_prev, K, guess) for guess in guesses]
+            previous, current = (rgb_prev, depth_prev), (rgb, depth_m)
+            steps: tuple[FloatArray, ...] = ()
+            if c.initial_motion == "search":
+                ranked, scores = ranked_motions(rgb_prev, depth_prev, rgb, depth_m, K, c.search,
+                                                self.T_prev_cur_last[None])
+                guesses = distinct_hypotheses(ranked, scores, c.hypotheses, c.hypothesis_min_turn_deg,
+                                              c.hypothesis_min_score)
+                if c.translations > 0:
+                    steps = tuple(distinct_translations(ranked, scores, c.translations, c.translation_min_distance_m,
+                                                        c.translation_min_score))
+                    apart = [T for T in steps if np.linalg.norm(guesses[:, :3, 3] - T[:3, 3], axis=1).min()
+                             >= c.translation_min_distance_m]
+                    guesses = np.concatenate([guesses, np.array(apart[:c.step_hypotheses]).reshape(-1, 4, 4)])
+            else:
+                guesses = initial_motions(c.initial_motion, previous, current, K, self.T_prev_cur_last, c.search)
+            refined = [self._refine(image, image_prev, K, guess, depth_m, depth_prev) for guess in guesses]
             if c.check_shrink_px is None:
                 T_prev_cur = refined[0]
             else:
-                variants = np.concatenate([translation_variants(T, (self.T_prev_cur_last, guess))
+                prior = self._prior(refined[0])
+                variants = np.concatenate([translation_variants(T, (self.T_prev_cur_last, self._prior(T), guess, *steps))
                                            for T, guess in zip(refined, guesses, strict=True)])
-                T_prev_cur = most_supported(variants, (rgb_prev, depth_prev), (rgb, depth_m), K, c.search,
-                                            c.check_shrink_px, c.check_points)
+                T_prev_cur = most_supported(variants, previous, current, K, c.search, c.check_shrink_px,
+                                            c.check_points, prior, c.prior_tie_score, c.check_of_overlap)
+                moved_off = min(float(np.abs(T_prev_cur - T).max()) for T in refined) > 1e-6
+                if c.rerefine and moved_off:
+                    again = self._refine(image, image_prev, K, T_prev_cur, depth_m, depth_prev)
+                    T_prev_cur = most_supported(np.stack([again, T_prev_cur]), previous, current, K, c.search,
+                                                c.check_shrink_px, c.check_points, of_overlap=c.check_of_overlap)
             self.T_world_cam = self.T_world_cam @ T_prev_cur
             self.T_prev_cur_last = T_prev_cur
+            if float(rotation_angle_deg(T_prev_cur[:3, :3])) <= c.turn_min_deg:
+                self.T_last_straight = T_prev_cur
         self._previous = (rgb, depth_m, image)
         return self.T_world_cam
 
+    def _prior(self, T_prev_cur: FloatArray) -> FloatArray:
+        """The motion prior's motion with `T_prev_cur`'s rotation (config `motion_prior`)."""
+        if self.config.motion_prior == "constant_velocity":
+            prior = np.array(T_prev_cur, dtype=float)
+            prior[:3, 3] = self.T_prev_cur_last[:3, 3]
+            return prior
+        return unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg)
+
     def _refine(self, image: o3d.t.geometry.RGBDImage, image_prev: o3d.t.geometry.RGBDImage, K: FloatArray,
-                guess: FloatArray) -> FloatArray:
-        """Open3D multi-scale odometry of `image` onto `image_prev` from `guess`: T_prev_cur."""
+                guess: FloatArray, depth_m: NDArray[np.floating], depth_prev_m: NDArray[np.floating]) -> FloatArray:
+        """Open3D multi-scale odometry of `image` onto `image_prev` from `guess`: T_prev_cur. Where
+        Open3D finds the system singular, the damped point-to-plane fallback (`fallback`) on the
+        depths, or the guess."""
         from open3d.t.pipelines import odometry
 
         c = self.config
@@ -206,21 +318,28 @@ class RgbdOdometry:
                 methods[c.method], params)
         except RuntimeError as error:  # Open3D: "Singular 6x6 linear system detected, tracking failed."
             self.failed_frames += 1
-            log.info("frame %d: dense odometry failed (%s); keeping the initial motion", self.frames,
-                     str(error).strip().splitlines()[-1][:120])
-            return guess
+            log.info("frame %d: dense odometry failed (%s); %s", self.frames,
+                     str(error).strip().splitlines()[-1][:120],
+                     "damped point-to-plane instead" if c.fallback == "damped" else "keeping the initial motion")
+            if c.fallback == "guess":
+                return guess
+            return damped_fallback(depth_m, depth_prev_m, K, guess, c.fallback_shrink_px, c.check_points,
+                                   c.fallback_damping, c.depth_outlier_m)
         return np.asarray(result.transformation.numpy(), dtype=float)
 
 
 __all__ = [
     "DenseMethod",
     "InitialMotion",
+    "MotionPrior",
     "RgbdOdometry",
     "RgbdOdometryConfig",
+    "damped_fallback",
     "initial_motions",
     "initial_pose",
     "most_supported",
     "rgbd_image",
     "tensor",
     "translation_variants",
+    "unicycle_prior",
 ]

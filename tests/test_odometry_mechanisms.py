@@ -1,0 +1,77 @@
+"""The pieces issue 19's drift analysis (benchmarks/odometry_drift.py) added to pose-free RGB-D
+odometry: translation-distinct hypotheses, scoring among the overlap, and the unicycle tie-break."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from aerrnav.mapping3d.motion_search import (
+    MotionSearchConfig,
+    distinct_translations,
+    projective_agreement,
+    sample_points,
+)
+from aerrnav.mapping3d.rgbd_odometry import most_supported, unicycle_prior
+
+from tests.planes import ROOM, K, motion, plane_depth
+
+
+def test_distinct_translations_keep_apart_moves_of_any_turn() -> None:
+    ranked = np.stack([motion((0, 0, 0)), motion((0, 0, 0.05), 5.0), motion((0, -0.16, 0.2)),
+                       motion((0, 0, 0.3)), motion((0, 0, 0.6))])
+    scores = np.array([0.9, 0.88, 0.7, 0.65, 0.5])
+    kept = distinct_translations(ranked, scores, 4, 0.1, 0.7)
+    assert np.allclose(kept, ranked[[0, 2, 3]])  # 5 cm is too near the first; 0.5 < 0.7 * 0.9
+    assert len(distinct_translations(ranked, scores, 2, 0.1, 0.0)) == 2
+
+
+def test_overlap_scoring_ignores_points_carried_out_of_view() -> None:
+    depth = np.full((60, 80), 2.0, np.float32)
+    colour = np.zeros((60, 80, 3), np.float32)
+    points, colours = sample_points(depth, colour, K, 10_000)
+    half_out = motion((0.8, 0.0, 0.0))  # 0.8 m right at 2 m: about half the view leaves the image
+    all_out = motion((5.0, 0.0, 0.0))
+    config = MotionSearchConfig()
+    of_all = projective_agreement(np.stack([half_out, all_out]), points, colours, depth, colour, K, config)
+    of_overlap = projective_agreement(np.stack([half_out, all_out]), points, colours, depth, colour, K, config,
+                                      of_overlap=True)
+    assert 0.4 < of_all[0] < 0.7 and of_overlap[0] == pytest.approx(1.0)
+    assert of_all[1] == 0.0 and of_overlap[1] == 0.0  # nothing inside: no score, not 0 / 0
+
+
+def test_overlap_scoring_prefers_no_slide_on_a_turn_in_a_featureless_room() -> None:
+    # A turn in place in a grey room: a slide that brings more of the room into the previous
+    # view scores higher among all points, not among the points in view.
+    T0 = np.eye(4)
+    T1 = T0 @ motion((0.0, 0.0, 0.0), 30.0)
+    depth_prev, depth_cur = plane_depth(ROOM, T0), plane_depth(ROOM, T1)
+    grey = np.full((60, 80, 3), 0.5, np.float32)
+    points, colours = sample_points(depth_cur, grey, K, 10_000)
+    candidates = np.stack([motion((0, 0, 0), 30.0), motion((0.3, 0.0, 0.15), 30.0)])
+    config = MotionSearchConfig()
+    of_overlap = projective_agreement(candidates, points, colours, depth_prev, grey, K, config, of_overlap=True)
+    assert of_overlap[0] > of_overlap[1]
+
+
+@pytest.mark.parametrize(("yaw_deg", "last_t", "prior_t"), [
+    (30.0, (0.0, 0.0, 0.25), (0.0, 0.0, 0.0)),  # turning: in place
+    (2.0, (0.0, 0.0, 0.25), (0.0, 0.0, 0.25)),  # straight on: as the last straight motion
+    (0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+])
+def test_unicycle_prior(yaw_deg: float, last_t: tuple[float, float, float],
+                        prior_t: tuple[float, float, float]) -> None:
+    T = motion((0.1, 0.0, 0.1), yaw_deg)
+    prior = unicycle_prior(T, motion(last_t), 10.0)
+    assert np.allclose(prior[:3, :3], T[:3, :3]) and np.allclose(prior[:3, 3], prior_t)
+
+
+def test_most_supported_breaks_ties_towards_the_prior() -> None:
+    depth = np.full((60, 80), 2.0, np.float32)  # a wall: slides along it tie
+    rgb = np.zeros((60, 80, 3), np.uint8)
+    candidates = np.stack([motion((0.2, 0.0, 0.0)), motion((0.0, 0.0, 0.0))])
+    frame = (rgb, depth)
+    first = most_supported(candidates, frame, frame, K, MotionSearchConfig(), 1, 5000, of_overlap=True)
+    assert first[0, 3] == pytest.approx(0.2)  # all in view agree: a tie, and no prior: the first
+    kept = most_supported(candidates, frame, frame, K, MotionSearchConfig(), 1, 5000, prior=np.eye(4),
+                          tie_score=0.01, of_overlap=True)
+    assert kept[0, 3] == pytest.approx(0.0)
