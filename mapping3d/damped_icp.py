@@ -3,15 +3,15 @@
 Open3D's dense odometry gives up ("singular 6x6 system") when a frame sees one plane, or a
 few parallel ones: a wall filling the view at the top of a flight, a corridor's walls. Such
 a view still fixes part of the motion (a wall seen head on fixes the distance to it and the
-turn away from it) and leaves the rest free. Here the Gauss-Newton step is damped towards the
-start, so the free part stays at the start (the coarse search's or the motion prior's guess)
-and the fixed part comes from the depth:
+turn away from it) and leaves the rest free. Here the Gauss-Newton step is damped towards an
+anchor (the start unless another is given), so the free part ends at the anchor (the coarse
+search's guess, or the motion prior's) and the fixed part comes from the depth:
 
     normals_prev = normals_from_depth(depth_prev, K)                  # cross product of neighbours
     for each iteration:
         q = T @ points_cur;  pixel of q in prev -> point p, normal n     # projective association
         r = n . (q - p);  J = [n, q x n]                                 # point to plane
-        (J^T J + lambda N I) dxi = -J^T r - lambda N xi                  # xi: the motion made so far
+        (J^T J + lambda N I) dxi = -J^T r - lambda N xi                  # xi: log(T inv(T_anchor))
         T = exp(dxi) @ T
 
 Frames: the camera frame of frames.py (OpenCV); T is T_prev_cur. Everything here is pure.
@@ -66,18 +66,26 @@ def se3_exp(xi: FloatArray) -> FloatArray:
     return T
 
 
+def se3_log_approx(T: FloatArray) -> FloatArray:
+    """The twist (translation (3), rotation vector (3)) of `T`, with the first-order translation
+    coupling of `se3_exp` (its inverse)."""
+    from scipy.spatial.transform import Rotation
+
+    return np.concatenate([np.asarray(T[:3, 3], dtype=float), Rotation.from_matrix(T[:3, :3]).as_rotvec()])
+
+
 def damped_point_to_plane(points_cur: FloatArray, depth_prev_m: NDArray[np.floating], K: FloatArray,
                           T_start: FloatArray, damping: float = 1e-3, iterations: int = 15,
-                          outlier_m: float = 0.1) -> tuple[FloatArray, int]:
+                          outlier_m: float = 0.1, T_anchor: FloatArray | None = None) -> tuple[FloatArray, int]:
     """T_prev_cur aligning `points_cur` (N, 3, current camera) onto the previous depth frame by
     point-to-plane Gauss-Newton from `T_start`, each step damped by `damping` x (inliers) towards
-    `T_start` (a motion the depth leaves free stays at the start); and the last step's inlier count.
-    Pairs farther than `outlier_m` along the normal are not used."""
+    `T_anchor` (default `T_start`: a motion the depth leaves free ends at the anchor); and the last
+    step's inlier count. Pairs farther than `outlier_m` along the normal are not used."""
     normals = normals_from_depth(depth_prev_m, K)
     points_prev = points_from_depth(depth_prev_m, K)
     height, width = depth_prev_m.shape
     T = np.array(T_start, dtype=float)
-    xi_total = np.zeros(6)
+    anchor_inv = np.linalg.inv(T if T_anchor is None else np.asarray(T_anchor, dtype=float))
     inliers = 0
     for _ in range(iterations):
         q = points_cur @ T[:3, :3].T + T[:3, 3]
@@ -97,13 +105,13 @@ def damped_point_to_plane(points_cur: FloatArray, depth_prev_m: NDArray[np.float
         J = np.concatenate([n[use], np.cross(q[use], n[use])], axis=1)
         lam = damping * inliers
         H = J.T @ J + lam * np.eye(6)
-        g = J.T @ residual[use] + lam * xi_total
+        xi_from_anchor = se3_log_approx(T @ anchor_inv)  # left-multiplied, as the steps
+        g = J.T @ residual[use] + lam * xi_from_anchor
         step = -np.linalg.solve(H, g)
         T = se3_exp(step) @ T
-        xi_total = xi_total + step
         if np.abs(step).max() < 1e-6:
             break
     return T, inliers
 
 
-__all__ = ["damped_point_to_plane", "normals_from_depth", "points_from_depth", "se3_exp"]
+__all__ = ["damped_point_to_plane", "normals_from_depth", "points_from_depth", "se3_exp", "se3_log_approx"]

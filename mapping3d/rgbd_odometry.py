@@ -8,6 +8,7 @@ Per frame (`RgbdOdometry.register`):
     steps = distinct_translations(ranked) + (last motion, robot prior)           # distinct moves
     T_prev_cur = most_supported(translation_variants(refined, guesses + steps), prior)  # no unsupported slide
     T_prev_cur = most_supported(rgbd_odometry_multi_scale(from T_prev_cur), T_prev_cur)  # re-refined if new
+    T_prev_cur = damped_point_to_plane(from T_prev_cur, anchored at the prior)  # free directions: the prior's
     T_world_cam = T_world_prev @ T_prev_cur
 
 The check (`most_supported`) scores every candidate by how many of the current frame's points
@@ -15,7 +16,11 @@ land on a pixel of the previous frame with matching depth and colour, at the pre
 full resolution: on a shrunk previous frame "no motion" is favoured, because only it maps
 pixels exactly onto pixel centres while any other motion resamples the edges. Candidates
 within `prior_tie_score` of the best are tied, and the tie goes to the one nearest the robot
-motion prior (`motion_prior`).
+motion prior (`motion_prior`). The last step (`anchor_to_prior`) settles what neither the check
+nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
+(the kept rotation, the prior's translation, level in the world with `prior_level`), so a
+translation the depth leaves free (along a corridor, along a wall filling the view, up a
+wall) ends at the prior's and one it fixes comes from the depth.
 
 Frames. Open3D's odometry works in the camera frame of frames.py (OpenCV: x right, y down,
 z forward) and returns `source_to_target`, the transform taking source-camera points into the
@@ -117,6 +122,16 @@ class RgbdOdometryConfig(BaseModel):
     fallback_shrink_px: int = Field(default=2, ge=1, description="The fallback works on every n-th pixel (px).")
     fallback_damping: float = Field(
         default=1e-3, ge=0, description="The fallback's damping towards the guess (per inlier, unitless).")
+    anchor_to_prior: bool = Field(
+        default=True,
+        description="After the check, damped point-to-plane (damped_icp.py) from the kept motion, damped towards "
+                    "the motion prior's (its rotation, the prior's translation): a translation the depth leaves "
+                    "free ends at the prior's, one it fixes comes from the depth.")
+    anchor_damping: float = Field(
+        default=1e-3, ge=0, description="That solve's damping towards the prior (per inlier, unitless).")
+    prior_level: bool = Field(
+        default=True, description="The unicycle prior moves level in the world (its rise dropped; the world's "
+                                   "up from the pose so far): a rise is taken only where the depth shows it.")
     turn_min_deg: float = Field(
         default=10.0, ge=0, description="Unicycle prior: a motion turning more than this is a turn in place (deg).")
     hypotheses: int = Field(
@@ -192,27 +207,34 @@ def most_supported(candidates: FloatArray, previous: tuple[NDArray[np.uint8], ND
 
 def damped_fallback(depth_m: NDArray[np.floating], depth_prev_m: NDArray[np.floating], K: FloatArray,
                     guess: FloatArray, shrink_px: int, max_points: int, damping: float,
-                    outlier_m: float) -> FloatArray:
+                    outlier_m: float, anchor: FloatArray | None = None) -> FloatArray:
     """T_prev_cur by damped point-to-plane (damped_icp.py) of up to `max_points` points of the
     current depth onto the previous depth, both every `shrink_px`-th pixel, from `guess`: what
-    the depth fixes comes from it, the rest stays at the guess."""
+    the depth fixes comes from it, the rest ends at `anchor` (default: the guess)."""
     from aerrnav.mapping3d.damped_icp import damped_point_to_plane
 
     empty = np.zeros((*np.shape(depth_m), 3), np.uint8)
     depth_prev, _, K_small = shrink_rgbd(empty, depth_prev_m, K, shrink_px)
     depth_cur, colour_cur, _ = shrink_rgbd(empty, depth_m, K, shrink_px)
     points_cur, _ = sample_points(depth_cur, colour_cur, K_small, max_points)
-    T_prev_cur, _ = damped_point_to_plane(points_cur, depth_prev, K_small, guess, damping, outlier_m=outlier_m)
+    T_prev_cur, _ = damped_point_to_plane(points_cur, depth_prev, K_small, guess, damping, outlier_m=outlier_m,
+                                          T_anchor=anchor)
     return T_prev_cur
 
 
-def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min_deg: float) -> FloatArray:
+def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min_deg: float,
+                   up_prev: FloatArray | None = None) -> FloatArray:
     """The motion a ground robot that turns in place and otherwise moves on as on its last straight
     motion `T_last_straight` would make with `T_prev_cur`'s rotation: no translation when that
-    turns more than `turn_min_deg`, else the last straight motion's translation (4x4)."""
+    turns more than `turn_min_deg`, else the last straight motion's translation (4x4). With
+    `up_prev` (the world's up in the previous camera's frame, unit), that translation is made
+    level: its part along `up_prev` is dropped (a rise is taken only where the depth shows it)."""
     prior = np.array(T_prev_cur, dtype=float)
     turning = float(rotation_angle_deg(prior[:3, :3])) > turn_min_deg
-    prior[:3, 3] = 0.0 if turning else np.asarray(T_last_straight, dtype=float)[:3, 3]
+    t = np.zeros(3) if turning else np.array(T_last_straight, dtype=float)[:3, 3]
+    if up_prev is not None:
+        t = t - float(t @ up_prev) * np.asarray(up_prev, dtype=float)
+    prior[:3, 3] = t
     return prior
 
 
@@ -285,6 +307,9 @@ class RgbdOdometry:
                     again = self._refine(image, image_prev, K, T_prev_cur, depth_m, depth_prev)
                     T_prev_cur = most_supported(np.stack([again, T_prev_cur]), previous, current, K, c.search,
                                                 c.check_shrink_px, c.check_points, of_overlap=c.check_of_overlap)
+            if c.anchor_to_prior:
+                T_prev_cur = damped_fallback(depth_m, depth_prev, K, T_prev_cur, c.fallback_shrink_px, c.check_points,
+                                             c.anchor_damping, c.depth_outlier_m, self._prior(T_prev_cur))
             self.T_world_cam = self.T_world_cam @ T_prev_cur
             self.T_prev_cur_last = T_prev_cur
             if float(rotation_angle_deg(T_prev_cur[:3, :3])) <= c.turn_min_deg:
@@ -298,7 +323,8 @@ class RgbdOdometry:
             prior = np.array(T_prev_cur, dtype=float)
             prior[:3, 3] = self.T_prev_cur_last[:3, 3]
             return prior
-        return unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg)
+        up_prev = self.T_world_cam[2, :3] if self.config.prior_level else None  # R_world_cam^T (0, 0, 1)
+        return unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg, up_prev)
 
     def _refine(self, image: o3d.t.geometry.RGBDImage, image_prev: o3d.t.geometry.RGBDImage, K: FloatArray,
                 guess: FloatArray, depth_m: NDArray[np.floating], depth_prev_m: NDArray[np.floating]) -> FloatArray:

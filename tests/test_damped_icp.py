@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from aerrnav.mapping3d.damped_icp import damped_point_to_plane, normals_from_depth, points_from_depth, se3_exp
+from aerrnav.mapping3d.damped_icp import (
+    damped_point_to_plane,
+    normals_from_depth,
+    points_from_depth,
+    se3_exp,
+    se3_log_approx,
+)
 from aerrnav.mapping3d.trajectory import rotation_angle_deg
 
 from tests.planes import ROOM, WALL, K, motion, plane_depth
@@ -50,3 +56,20 @@ def test_damped_point_to_plane_keeps_the_guess_where_a_wall_says_nothing() -> No
 def test_damped_point_to_plane_without_points_returns_the_start() -> None:
     T, inliers = damped_point_to_plane(np.zeros((0, 3)), np.zeros((60, 80), np.float32), K, motion((0, 0, 0.2)))
     assert inliers == 0 and np.allclose(T, motion((0, 0, 0.2)))
+
+
+def test_damped_point_to_plane_ends_at_the_anchor_where_a_wall_says_nothing() -> None:
+    # Started off to the side, anchored at the prior's: the slide along the wall goes to the
+    # anchor's, the distance to the wall still comes from the depth.
+    T_true = motion((0.0, 0.0, 0.3))
+    depth_prev, depth_cur = plane_depth(WALL, np.eye(4)), plane_depth(WALL, T_true)
+    points_cur = points_from_depth(depth_cur, K)[depth_cur > 0]
+    T, _ = damped_point_to_plane(points_cur, depth_prev, K, motion((0.12, 0.05, 0.25)), iterations=30,
+                                 T_anchor=motion((0.0, 0.0, 0.2)))
+    assert T[2, 3] == pytest.approx(0.3, abs=0.01)  # along the normal: from the depth, not the anchor's 0.2
+    assert T[0, 3] == pytest.approx(0.0, abs=0.01) and T[1, 3] == pytest.approx(0.0, abs=0.01)  # the anchor's
+
+
+def test_se3_log_approx_inverts_se3_exp() -> None:
+    xi = np.array([0.1, -0.2, 0.3, 0.05, np.radians(20.0), -0.02])
+    assert np.allclose(se3_log_approx(se3_exp(xi)), xi)

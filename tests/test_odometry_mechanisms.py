@@ -65,6 +65,21 @@ def test_unicycle_prior(yaw_deg: float, last_t: tuple[float, float, float],
     assert np.allclose(prior[:3, :3], T[:3, :3]) and np.allclose(prior[:3, 3], prior_t)
 
 
+def test_level_unicycle_prior_drops_the_rise() -> None:
+    # The last straight motion was a stair step (0.18 m up: camera y is down); level in the
+    # world, the prior keeps only its forward part. Pitched 20 deg down, the world's up in the
+    # camera frame is no longer -y, and the forward part is what is level in the world.
+    step = motion((0.0, -0.18, 0.25))
+    prior = unicycle_prior(motion((0.0, 0.0, 0.0), 1.0), step, 10.0, up_prev=np.array([0.0, -1.0, 0.0]))
+    assert np.allclose(prior[:3, 3], (0.0, 0.0, 0.25))
+    pitch = np.radians(20.0)
+    up = np.array([0.0, -np.cos(pitch), -np.sin(pitch)])
+    tilted = unicycle_prior(np.eye(4), motion((0.0, 0.0, 0.25)), 10.0, up_prev=up)
+    assert float(tilted[:3, 3] @ up) == pytest.approx(0.0, abs=1e-12)
+    assert np.linalg.norm(tilted[:3, 3]) == pytest.approx(0.25 * np.cos(pitch))
+    assert np.allclose(unicycle_prior(motion((0.1, 0.0, 0.0), 30.0), step, 10.0, up_prev=up)[:3, 3], 0.0)
+
+
 def test_most_supported_breaks_ties_towards_the_prior() -> None:
     depth = np.full((60, 80), 2.0, np.float32)  # a wall: slides along it tie
     rgb = np.zeros((60, 80, 3), np.uint8)
