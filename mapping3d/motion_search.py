@@ -116,19 +116,22 @@ def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours
     0.996 against 0.997 of those inside)."""
     if len(points_cur) == 0:
         return np.zeros(len(T_prev_cur))
-    points_prev = np.einsum("mij,nj->mni", T_prev_cur[:, :3, :3], points_cur) + T_prev_cur[:, None, :3, 3]
-    z = points_prev[..., 2]
+    KR = K @ T_prev_cur[:, :3, :3]  # (M, 3, 3); K's last row is (0, 0, 1), so row 2 of a pixel is z
+    pixels = np.matmul(KR, points_cur.T) + (T_prev_cur[:, :3, 3] @ K.T)[:, :, None]  # (M, 3, N)
+    z = pixels[:, 2]
     in_front = z > 1e-3
     z_safe = np.where(in_front, z, 1.0)
-    u = np.rint(points_prev[..., 0] / z_safe * K[0, 0] + K[0, 2]).astype(np.int64)
-    v = np.rint(points_prev[..., 1] / z_safe * K[1, 1] + K[1, 2]).astype(np.int64)
+    u = np.rint(pixels[:, 0] / z_safe).astype(np.int64)
+    v = np.rint(pixels[:, 1] / z_safe).astype(np.int64)
     height, width = depth_prev_m.shape
     inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    u, v = np.where(inside, u, 0), np.where(inside, v, 0)
-    depth_there = depth_prev_m[v, u]
-    depth_ok = np.abs(depth_there - z) < config.depth_tolerance_m + config.depth_tolerance_per_m * z
-    colour_ok = np.abs(colour_prev[v, u] - colours_cur[None]).max(axis=-1) < config.colour_tolerance
-    agree = (inside & (depth_there > 0) & depth_ok & colour_ok).sum(axis=1)
+    flat = np.where(inside, v * width + u, 0)
+    depth_there = depth_prev_m.ravel()[flat]
+    depth_ok = inside & (depth_there > 0) & (
+        np.abs(depth_there - z) < config.depth_tolerance_m + config.depth_tolerance_per_m * z)
+    m, n = np.nonzero(depth_ok)  # colour is compared only where the depth agrees (most candidates: few)
+    colour_ok = np.abs(colour_prev.reshape(-1, 3)[flat[m, n]] - colours_cur[n]).max(axis=-1) < config.colour_tolerance
+    agree = np.bincount(m[colour_ok], minlength=len(T_prev_cur))
     if not of_overlap:
         return np.asarray(agree / points_cur.shape[0], dtype=float)
     overlap = inside.sum(axis=1)
