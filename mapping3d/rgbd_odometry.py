@@ -227,15 +227,31 @@ def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min
     """The motion a ground robot that turns in place and otherwise moves on as on its last straight
     motion `T_last_straight` would make with `T_prev_cur`'s rotation: no translation when that
     turns more than `turn_min_deg`, else the last straight motion's translation (4x4). With
-    `up_prev` (the world's up in the previous camera's frame, unit), that translation is made
-    level: its part along `up_prev` is dropped (a rise is taken only where the depth shows it)."""
+    `up_prev` (the world's up in the previous camera's frame, unit), the motion is made level:
+    the translation's part along `up_prev` is dropped and the rotation is only its turn about
+    `up_prev` (`turn_about`; a rise or a tilt is taken only where the depth shows it)."""
     prior = np.array(T_prev_cur, dtype=float)
     turning = float(rotation_angle_deg(prior[:3, :3])) > turn_min_deg
     t = np.zeros(3) if turning else np.array(T_last_straight, dtype=float)[:3, 3]
     if up_prev is not None:
-        t = t - float(t @ up_prev) * np.asarray(up_prev, dtype=float)
+        up = np.asarray(up_prev, dtype=float)
+        t = t - float(t @ up) * up
+        prior[:3, :3] = turn_about(prior[:3, :3], up)
     prior[:3, 3] = t
     return prior
+
+
+def turn_about(R: FloatArray, axis: FloatArray) -> FloatArray:
+    """The rotation about the unit `axis` nearest `R` (3x3): the twist of R's swing-twist
+    decomposition (the quaternion's vector part projected onto the axis)."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    along = float(np.dot((x, y, z), axis))
+    norm = float(np.hypot(w, along))
+    if norm < 1e-12:  # a half turn about an axis perpendicular to `axis`: no turn about it
+        return np.eye(3)
+    return np.asarray(Rotation.from_quat([*(along / norm * np.asarray(axis)), w / norm]).as_matrix(), dtype=float)
 
 
 def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray, ...]) -> FloatArray:
@@ -367,5 +383,6 @@ __all__ = [
     "rgbd_image",
     "tensor",
     "translation_variants",
+    "turn_about",
     "unicycle_prior",
 ]

@@ -11,7 +11,8 @@ from aerrnav.mapping3d.motion_search import (
     projective_agreement,
     sample_points,
 )
-from aerrnav.mapping3d.rgbd_odometry import most_supported, unicycle_prior
+from aerrnav.mapping3d.rgbd_odometry import most_supported, turn_about, unicycle_prior
+from scipy.spatial.transform import Rotation
 
 from tests.planes import ROOM, K, motion, plane_depth
 
@@ -78,6 +79,26 @@ def test_level_unicycle_prior_drops_the_rise() -> None:
     assert float(tilted[:3, 3] @ up) == pytest.approx(0.0, abs=1e-12)
     assert np.linalg.norm(tilted[:3, 3]) == pytest.approx(0.25 * np.cos(pitch))
     assert np.allclose(unicycle_prior(motion((0.1, 0.0, 0.0), 30.0), step, 10.0, up_prev=up)[:3, 3], 0.0)
+    level = unicycle_prior(_tilted(2.0), step, 10.0, up_prev=np.array([0.0, -1.0, 0.0]))
+    assert np.allclose(level[:3, :3], np.eye(3))  # a 2 deg tilt with no turn: level, no rotation
+
+
+def _tilted(pitch_deg: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(np.radians([pitch_deg, 0.0, 0.0])).as_matrix()
+    return T
+
+
+@pytest.mark.parametrize(("rotvec_deg", "axis", "turn_deg"), [
+    ((0.0, 30.0, 0.0), (0.0, -1.0, 0.0), -30.0),  # a pure turn about the axis is kept
+    ((1.3, -30.0, -1.3), (0.0, -1.0, 0.0), 30.0),  # a tilt on top of it is dropped
+    ((5.0, 0.0, 0.0), (0.0, -1.0, 0.0), 0.0),  # a pure tilt: no turn
+])
+def test_turn_about_keeps_only_the_turn_about_the_axis(rotvec_deg: tuple[float, float, float],
+                                                       axis: tuple[float, float, float], turn_deg: float) -> None:
+    R = Rotation.from_rotvec(np.radians(rotvec_deg)).as_matrix()
+    kept = Rotation.from_matrix(turn_about(R, np.array(axis))).as_rotvec(degrees=True)
+    assert np.allclose(kept, turn_deg * np.array(axis), atol=0.05)
 
 
 def test_most_supported_breaks_ties_towards_the_prior() -> None:
