@@ -113,17 +113,21 @@ def mechanisms_off() -> object:
                               anchor_to_prior=False, prior_level=False)
 
 
-def make(method: str, T_world_cam: FloatArray) -> object:
-    """A tracker of `method` (pose_tracking.ODOMETRY_METHODS, or 'mechanisms_off') starting at `T_world_cam`."""
+def make(method: str, T_world_cam: FloatArray, rgbd_overrides: dict[str, object] | None = None) -> object:
+    """A tracker of `method` (pose_tracking.ODOMETRY_METHODS, or 'mechanisms_off') starting at
+    `T_world_cam`; `rgbd_overrides`: fields of RgbdOdometryConfig set for method 'rgbd'."""
     from aerrnav.mapping3d.pose_tracking import make_tracker
-    from aerrnav.mapping3d.rgbd_odometry import RgbdOdometry
+    from aerrnav.mapping3d.rgbd_odometry import RgbdOdometry, RgbdOdometryConfig
 
     if method == "mechanisms_off":
         return RgbdOdometry(mechanisms_off(), T_world_cam)  # type: ignore[arg-type]
+    if method == "rgbd" and rgbd_overrides:
+        return RgbdOdometry(RgbdOdometryConfig(**rgbd_overrides), T_world_cam)  # type: ignore[arg-type]
     return make_tracker(method, T_world_cam)  # type: ignore[arg-type]
 
 
-def track(sequence_dir: Path, method: str, limit: int | None) -> dict[str, FloatArray]:
+def track(sequence_dir: Path, method: str, limit: int | None,
+          rgbd_overrides: dict[str, object] | None = None) -> dict[str, FloatArray]:
     """Track the sequence from its first true pose; poses, truth, valid-depth fraction, failed flag, CPU s."""
     from aerrnav.datasets.sequences import RgbdSequence
 
@@ -136,7 +140,7 @@ def track(sequence_dir: Path, method: str, limit: int | None) -> dict[str, Float
         if frame.T_world_cam is None:
             raise ValueError(f"{sequence_dir}: frame {k} has no true pose")
         if tracker is None:
-            tracker = make(method, frame.T_world_cam)
+            tracker = make(method, frame.T_world_cam, rgbd_overrides)
         failed_before = getattr(tracker, "failed_frames", 0)
         cpu0 = time.process_time()
         T_est.append(tracker.register(frame.rgb, frame.depth_m, frame.K))  # type: ignore[attr-defined]
@@ -198,6 +202,8 @@ def main() -> None:
     parser.add_argument("--depth-noise", action="store_true", help="Record with the Kinect-like depth noise on.")
     parser.add_argument("--sequence", type=Path, default=None, help="Use this recorded sequence instead.")
     parser.add_argument("--method", default="rgbd", help="Odometry method (pose_tracking.ODOMETRY_METHODS).")
+    parser.add_argument("--rgbd-config", default="{}",
+                        help="JSON object of RgbdOdometryConfig fields for --method rgbd (an ablation).")
     parser.add_argument("--reference", default="mechanisms_off",
                         help="Method tracked on the same frames for the ratios ('none': skip).")
     parser.add_argument("--worst", type=int, default=25, help="Worst frames listed.")
@@ -220,11 +226,12 @@ def main() -> None:
             name = f"house{args.seed}_{args.floors}f_{args.frames}_320x240" + ("_noisy" if args.depth_noise else "")
             sequence = record(Path("out/bench/odometry/sequences") / name, args.seed, args.floors, args.frames,
                               320, 240, args.depth_noise)
-        data = track(sequence, args.method, args.frames + 1)
+        data = track(sequence, args.method, args.frames + 1, json.loads(args.rgbd_config))
         args.out.mkdir(parents=True, exist_ok=True)
         np.savez(args.out / "drift.npz", **data)  # type: ignore[arg-type]
     summary = report(data, args.worst)
-    summary.update({"seed": args.seed, "floors": args.floors, "frames": args.frames, "method": args.method})
+    summary.update({"seed": args.seed, "floors": args.floors, "frames": args.frames, "method": args.method,
+                    "rgbd_config": json.loads(args.rgbd_config)})
     if args.reference != "none" and not args.replay:
         ref = track(sequence, args.reference, args.frames + 1)
         ref_ate = float(absolute_trajectory_error(ref["T_est"], ref["T_true"])["rmse_m"])
