@@ -19,10 +19,63 @@ Frames: the camera frame of frames.py (OpenCV); T is T_prev_cur. Everything here
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlaneTarget:
+    """A depth frame made ready to align onto: every pixel's camera-frame point and unit normal
+    (H, W, 3 each, 0 where invalid; normals_from_depth) and the intrinsics K they are at."""
+
+    points: FloatArray
+    normals: FloatArray
+    K: FloatArray
+
+
+def plane_target(depth_m: NDArray[np.floating], K: FloatArray) -> PlaneTarget:
+    """The `PlaneTarget` of a depth frame (m) with intrinsics K."""
+    return PlaneTarget(points_from_depth(depth_m, K), normals_from_depth(depth_m, K), np.asarray(K, dtype=float))
+
+
+@dataclass
+class DepthLevels:
+    """One depth frame at every `shrink_px`-th pixel, computed on first use and kept: up to
+    `max_points` of its points to align (as the current frame) and its `PlaneTarget` (as the
+    previous frame), so a frame registered against the next one is prepared once."""
+
+    depth_m: NDArray[np.floating]
+    K: FloatArray
+    max_points: int
+    _points: dict[int, FloatArray] = field(default_factory=dict, repr=False)
+    _targets: dict[int, PlaneTarget] = field(default_factory=dict, repr=False)
+
+    def _shrunk(self, shrink_px: int) -> tuple[NDArray[np.floating], FloatArray]:
+        start = shrink_px // 2
+        K_small = np.array(self.K, dtype=float)
+        K_small[:2, :2] /= shrink_px
+        K_small[:2, 2] = (K_small[:2, 2] - start) / shrink_px
+        return np.asarray(self.depth_m)[start::shrink_px, start::shrink_px], K_small
+
+    def points(self, shrink_px: int) -> FloatArray:
+        """(N, 3) camera-frame points of up to `max_points` valid pixels, evenly spread (row-major)."""
+        if shrink_px not in self._points:
+            depth, K_small = self._shrunk(shrink_px)
+            points = points_from_depth(depth, K_small)[np.isfinite(depth) & (depth > 0)]
+            if len(points) > self.max_points:
+                points = points[np.linspace(0, len(points) - 1, self.max_points).astype(np.int64)]
+            self._points[shrink_px] = points
+        return self._points[shrink_px]
+
+    def target(self, shrink_px: int) -> PlaneTarget:
+        """The frame's `PlaneTarget` at every `shrink_px`-th pixel."""
+        if shrink_px not in self._targets:
+            self._targets[shrink_px] = plane_target(*self._shrunk(shrink_px))
+        return self._targets[shrink_px]
 
 
 def points_from_depth(depth_m: NDArray[np.floating], K: FloatArray) -> FloatArray:
@@ -74,16 +127,15 @@ def se3_log_approx(T: FloatArray) -> FloatArray:
     return np.concatenate([np.asarray(T[:3, 3], dtype=float), Rotation.from_matrix(T[:3, :3]).as_rotvec()])
 
 
-def damped_point_to_plane(points_cur: FloatArray, depth_prev_m: NDArray[np.floating], K: FloatArray,
-                          T_start: FloatArray, damping: float = 1e-3, iterations: int = 15,
-                          outlier_m: float = 0.1, T_anchor: FloatArray | None = None) -> tuple[FloatArray, int]:
-    """T_prev_cur aligning `points_cur` (N, 3, current camera) onto the previous depth frame by
+def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: FloatArray,
+                          damping: float = 1e-3, iterations: int = 15, outlier_m: float = 0.1,
+                          T_anchor: FloatArray | None = None) -> tuple[FloatArray, int]:
+    """T_prev_cur aligning `points_cur` (N, 3, current camera) onto the previous frame `target` by
     point-to-plane Gauss-Newton from `T_start`, each step damped by `damping` x (inliers) towards
     `T_anchor` (default `T_start`: a motion the depth leaves free ends at the anchor); and the last
     step's inlier count. Pairs farther than `outlier_m` along the normal are not used."""
-    normals = normals_from_depth(depth_prev_m, K)
-    points_prev = points_from_depth(depth_prev_m, K)
-    height, width = depth_prev_m.shape
+    normals, points_prev, K = target.normals, target.points, target.K
+    height, width = points_prev.shape[:2]
     T = np.array(T_start, dtype=float)
     anchor_inv = np.linalg.inv(T if T_anchor is None else np.asarray(T_anchor, dtype=float))
     inliers = 0
@@ -114,4 +166,27 @@ def damped_point_to_plane(points_cur: FloatArray, depth_prev_m: NDArray[np.float
     return T, inliers
 
 
-__all__ = ["damped_point_to_plane", "normals_from_depth", "points_from_depth", "se3_exp", "se3_log_approx"]
+def damped_align(current: DepthLevels, previous: DepthLevels, T_start: FloatArray,
+                 schedule: tuple[tuple[int, float, int], ...], damping: float,
+                 T_anchor: FloatArray | None = None) -> FloatArray:
+    """T_prev_cur by `damped_point_to_plane` of `current` onto `previous` from `T_start`, level
+    by level of `schedule` ((shrink px, outlier distance m, iterations), coarse first), each
+    level starting where the one before ended; damped towards `T_anchor`, or each level's start."""
+    T = np.asarray(T_start, dtype=float)
+    for shrink_px, outlier_m, iterations in schedule:
+        T, _ = damped_point_to_plane(current.points(shrink_px), previous.target(shrink_px), T, damping, iterations,
+                                     outlier_m, T_anchor)
+    return T
+
+
+__all__ = [
+    "DepthLevels",
+    "PlaneTarget",
+    "damped_align",
+    "damped_point_to_plane",
+    "normals_from_depth",
+    "plane_target",
+    "points_from_depth",
+    "se3_exp",
+    "se3_log_approx",
+]

@@ -39,6 +39,7 @@ import logging
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from aerrnav.mapping3d.damped_icp import DepthLevels, damped_align
 from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
     distinct_hypotheses,
@@ -61,6 +62,7 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 DenseMethod = Literal["point_to_plane", "hybrid", "intensity"]
+DenseSolver = Literal["open3d", "damped"]
 InitialMotion = Literal["search", "constant_velocity", "identity"]
 MotionPrior = Literal["unicycle", "constant_velocity"]
 
@@ -70,6 +72,14 @@ class RgbdOdometryConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    dense_solver: DenseSolver = Field(
+        default="open3d",
+        description="The dense solve from each guess: Open3D's multi-scale RGB-D odometry (`method`, "
+                    "`iterations`), or damped point-to-plane on the depth (damped_icp.py, `damped_schedule`).")
+    damped_schedule: tuple[tuple[int, float, int], ...] = Field(
+        default=((4, 0.25, 8), (2, 0.07, 8)),
+        description="The damped solver's levels, coarse first: (every n-th pixel (px), pairs farther apart "
+                    "along the normal are outliers (m), iterations (count)).")
     method: DenseMethod = Field(
         default="point_to_plane",
         description="Open3D loss: point_to_plane (depth only), hybrid (depth + intensity), intensity.")
@@ -205,23 +215,6 @@ def most_supported(candidates: FloatArray, previous: tuple[NDArray[np.uint8], ND
     return np.asarray(candidates[int(tied[0])], dtype=float)
 
 
-def damped_fallback(depth_m: NDArray[np.floating], depth_prev_m: NDArray[np.floating], K: FloatArray,
-                    guess: FloatArray, shrink_px: int, max_points: int, damping: float,
-                    outlier_m: float, anchor: FloatArray | None = None) -> FloatArray:
-    """T_prev_cur by damped point-to-plane (damped_icp.py) of up to `max_points` points of the
-    current depth onto the previous depth, both every `shrink_px`-th pixel, from `guess`: what
-    the depth fixes comes from it, the rest ends at `anchor` (default: the guess)."""
-    from aerrnav.mapping3d.damped_icp import damped_point_to_plane
-
-    empty = np.zeros((*np.shape(depth_m), 3), np.uint8)
-    depth_prev, _, K_small = shrink_rgbd(empty, depth_prev_m, K, shrink_px)
-    depth_cur, colour_cur, _ = shrink_rgbd(empty, depth_m, K, shrink_px)
-    points_cur, _ = sample_points(depth_cur, colour_cur, K_small, max_points)
-    T_prev_cur, _ = damped_point_to_plane(points_cur, depth_prev, K_small, guess, damping, outlier_m=outlier_m,
-                                          T_anchor=anchor)
-    return T_prev_cur
-
-
 def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min_deg: float,
                    up_prev: FloatArray | None = None) -> FloatArray:
     """The motion a ground robot that turns in place and otherwise moves on as on its last straight
@@ -269,6 +262,9 @@ def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray,
     return variants
 
 
+_Frame = tuple[NDArray[np.uint8], NDArray[np.floating], "o3d.t.geometry.RGBDImage", DepthLevels]  # rgb, depth, image, levels
+
+
 class RgbdOdometry:
     """Frame-to-frame dense RGB-D odometry in the world frame (module docstring).
 
@@ -283,7 +279,7 @@ class RgbdOdometry:
         self.T_last_straight = np.eye(4)  # the last motion that did not turn (unicycle prior)
         self.frames = 0
         self.failed_frames = 0
-        self._previous: tuple[NDArray[np.uint8], NDArray[np.floating], o3d.t.geometry.RGBDImage] | None = None
+        self._previous: _Frame | None = None
 
     def register(self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating], K: FloatArray) -> FloatArray:
         """Register one frame (rgb (H, W, 3) uint8, depth_m (H, W) m, K 3x3); returns its T_world_cam.
@@ -291,9 +287,10 @@ class RgbdOdometry:
         self.frames += 1
         K = np.asarray(K, dtype=float)
         image = rgbd_image(rgb, depth_m)
+        c = self.config
+        levels = DepthLevels(depth_m, K, c.check_points)
         if self._previous is not None:
-            rgb_prev, depth_prev, image_prev = self._previous
-            c = self.config
+            rgb_prev, depth_prev, image_prev, levels_prev = self._previous
             previous, current = (rgb_prev, depth_prev), (rgb, depth_m)
             steps: tuple[FloatArray, ...] = ()
             if c.initial_motion == "search":
@@ -309,7 +306,7 @@ class RgbdOdometry:
                     guesses = np.concatenate([guesses, np.array(apart[:c.step_hypotheses]).reshape(-1, 4, 4)])
             else:
                 guesses = initial_motions(c.initial_motion, previous, current, K, self.T_prev_cur_last, c.search)
-            refined = [self._refine(image, image_prev, K, guess, depth_m, depth_prev) for guess in guesses]
+            refined = [self._refine(image, image_prev, K, guess, levels, levels_prev) for guess in guesses]
             if c.check_shrink_px is None:
                 T_prev_cur = refined[0]
             else:
@@ -320,18 +317,23 @@ class RgbdOdometry:
                                             c.check_points, prior, c.prior_tie_score, c.check_of_overlap)
                 moved_off = min(float(np.abs(T_prev_cur - T).max()) for T in refined) > 1e-6
                 if c.rerefine and moved_off:
-                    again = self._refine(image, image_prev, K, T_prev_cur, depth_m, depth_prev)
+                    again = self._refine(image, image_prev, K, T_prev_cur, levels, levels_prev)
                     T_prev_cur = most_supported(np.stack([again, T_prev_cur]), previous, current, K, c.search,
                                                 c.check_shrink_px, c.check_points, of_overlap=c.check_of_overlap)
             if c.anchor_to_prior:
-                T_prev_cur = damped_fallback(depth_m, depth_prev, K, T_prev_cur, c.fallback_shrink_px, c.check_points,
-                                             c.anchor_damping, c.depth_outlier_m, self._prior(T_prev_cur))
+                T_prev_cur = damped_align(levels, levels_prev, T_prev_cur, self._one_level, c.anchor_damping,
+                                          self._prior(T_prev_cur))
             self.T_world_cam = self.T_world_cam @ T_prev_cur
             self.T_prev_cur_last = T_prev_cur
             if float(rotation_angle_deg(T_prev_cur[:3, :3])) <= c.turn_min_deg:
                 self.T_last_straight = T_prev_cur
-        self._previous = (rgb, depth_m, image)
+        self._previous = (rgb, depth_m, image, levels)
         return self.T_world_cam
+
+    @property
+    def _one_level(self) -> tuple[tuple[int, float, int], ...]:
+        """The fallback's and the anchored solve's schedule: one level at `fallback_shrink_px`."""
+        return ((self.config.fallback_shrink_px, self.config.depth_outlier_m, 15),)
 
     def _prior(self, T_prev_cur: FloatArray) -> FloatArray:
         """The motion prior's motion with `T_prev_cur`'s rotation (config `motion_prior`)."""
@@ -343,13 +345,16 @@ class RgbdOdometry:
         return unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg, up_prev)
 
     def _refine(self, image: o3d.t.geometry.RGBDImage, image_prev: o3d.t.geometry.RGBDImage, K: FloatArray,
-                guess: FloatArray, depth_m: NDArray[np.floating], depth_prev_m: NDArray[np.floating]) -> FloatArray:
-        """Open3D multi-scale odometry of `image` onto `image_prev` from `guess`: T_prev_cur. Where
-        Open3D finds the system singular, the damped point-to-plane fallback (`fallback`) on the
-        depths, or the guess."""
+                guess: FloatArray, levels: DepthLevels, levels_prev: DepthLevels) -> FloatArray:
+        """The dense solve of the current frame onto the previous from `guess`: T_prev_cur. Open3D's
+        multi-scale odometry of `image` onto `image_prev` (where it finds the system singular, the
+        damped point-to-plane fallback (`fallback`) on the depth levels, or the guess), or with
+        `dense_solver` 'damped' damped point-to-plane on the levels of `damped_schedule`."""
         from open3d.t.pipelines import odometry
 
         c = self.config
+        if c.dense_solver == "damped":
+            return damped_align(levels, levels_prev, guess, c.damped_schedule, c.fallback_damping)
         methods = {"point_to_plane": odometry.Method.PointToPlane, "hybrid": odometry.Method.Hybrid,
                    "intensity": odometry.Method.Intensity}
         criteria = [odometry.OdometryConvergenceCriteria(n) for n in c.iterations]
@@ -365,18 +370,17 @@ class RgbdOdometry:
                      "damped point-to-plane instead" if c.fallback == "damped" else "keeping the initial motion")
             if c.fallback == "guess":
                 return guess
-            return damped_fallback(depth_m, depth_prev_m, K, guess, c.fallback_shrink_px, c.check_points,
-                                   c.fallback_damping, c.depth_outlier_m)
+            return damped_align(levels, levels_prev, guess, self._one_level, c.fallback_damping)
         return np.asarray(result.transformation.numpy(), dtype=float)
 
 
 __all__ = [
     "DenseMethod",
+    "DenseSolver",
     "InitialMotion",
     "MotionPrior",
     "RgbdOdometry",
     "RgbdOdometryConfig",
-    "damped_fallback",
     "initial_motions",
     "initial_pose",
     "most_supported",

@@ -6,8 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from aerrnav.mapping3d.damped_icp import (
+    DepthLevels,
+    damped_align,
     damped_point_to_plane,
     normals_from_depth,
+    plane_target,
     points_from_depth,
     se3_exp,
     se3_log_approx,
@@ -35,7 +38,7 @@ def test_damped_point_to_plane_recovers_a_motion_in_a_room_corner() -> None:
     T_true = motion((0.05, 0.02, 0.15), 4.0)
     depth_prev, depth_cur = plane_depth(ROOM, np.eye(4)), plane_depth(ROOM, T_true)
     points_cur = points_from_depth(depth_cur, K)[depth_cur > 0]
-    T, inliers = damped_point_to_plane(points_cur, depth_prev, K, np.eye(4), iterations=30)
+    T, inliers = damped_point_to_plane(points_cur, plane_target(depth_prev, K), np.eye(4), iterations=30)
     error = np.linalg.inv(T_true) @ T
     assert inliers > 1000
     assert np.linalg.norm(error[:3, 3]) < 0.01 and float(rotation_angle_deg(error[:3, :3])) < 0.3
@@ -48,13 +51,14 @@ def test_damped_point_to_plane_keeps_the_guess_where_a_wall_says_nothing() -> No
     depth_prev, depth_cur = plane_depth(WALL, np.eye(4)), plane_depth(WALL, T_true)
     points_cur = points_from_depth(depth_cur, K)[depth_cur > 0]
     guess = motion((0.12, 0.0, 0.25))  # within the outlier distance along the normal
-    T, _ = damped_point_to_plane(points_cur, depth_prev, K, guess, iterations=30)
+    T, _ = damped_point_to_plane(points_cur, plane_target(depth_prev, K), guess, iterations=30)
     assert T[2, 3] == pytest.approx(0.3, abs=0.01)  # along the normal: from the depth
     assert T[0, 3] == pytest.approx(0.12, abs=0.01)  # along the wall: the guess's
 
 
 def test_damped_point_to_plane_without_points_returns_the_start() -> None:
-    T, inliers = damped_point_to_plane(np.zeros((0, 3)), np.zeros((60, 80), np.float32), K, motion((0, 0, 0.2)))
+    T, inliers = damped_point_to_plane(np.zeros((0, 3)), plane_target(np.zeros((60, 80), np.float32), K),
+                                       motion((0, 0, 0.2)))
     assert inliers == 0 and np.allclose(T, motion((0, 0, 0.2)))
 
 
@@ -64,7 +68,7 @@ def test_damped_point_to_plane_ends_at_the_anchor_where_a_wall_says_nothing() ->
     T_true = motion((0.0, 0.0, 0.3))
     depth_prev, depth_cur = plane_depth(WALL, np.eye(4)), plane_depth(WALL, T_true)
     points_cur = points_from_depth(depth_cur, K)[depth_cur > 0]
-    T, _ = damped_point_to_plane(points_cur, depth_prev, K, motion((0.12, 0.05, 0.25)), iterations=30,
+    T, _ = damped_point_to_plane(points_cur, plane_target(depth_prev, K), motion((0.12, 0.05, 0.25)), iterations=30,
                                  T_anchor=motion((0.0, 0.0, 0.2)))
     assert T[2, 3] == pytest.approx(0.3, abs=0.01)  # along the normal: from the depth, not the anchor's 0.2
     assert T[0, 3] == pytest.approx(0.0, abs=0.01) and T[1, 3] == pytest.approx(0.0, abs=0.01)  # the anchor's
@@ -73,3 +77,16 @@ def test_damped_point_to_plane_ends_at_the_anchor_where_a_wall_says_nothing() ->
 def test_se3_log_approx_inverts_se3_exp() -> None:
     xi = np.array([0.1, -0.2, 0.3, 0.05, np.radians(20.0), -0.02])
     assert np.allclose(se3_log_approx(se3_exp(xi)), xi)
+
+
+def test_depth_levels_sample_valid_points_once_and_align_coarse_to_fine() -> None:
+    T_true = motion((0.04, 0.0, 0.12), 3.0)
+    depth_prev, depth_cur = plane_depth(ROOM, np.eye(4)), plane_depth(ROOM, T_true)
+    depth_cur[:10] = 0.0  # invalid rows are not sampled
+    current, previous = DepthLevels(depth_cur, K, 500), DepthLevels(depth_prev, K, 500)
+    points = current.points(2)
+    assert len(points) == 500 and np.all(points[:, 2] > 0)
+    assert current.points(2) is points and previous.target(2) is previous.target(2)  # computed once
+    T = damped_align(current, previous, np.eye(4), ((4, 0.25, 10), (2, 0.07, 10)), 1e-3)
+    error = np.linalg.inv(T_true) @ T
+    assert np.linalg.norm(error[:3, 3]) < 0.01 and float(rotation_angle_deg(error[:3, :3])) < 0.3
