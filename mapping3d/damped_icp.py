@@ -108,13 +108,36 @@ def normals_from_depth(depth_m: NDArray[np.floating], K: FloatArray, max_jump_m:
     return normals
 
 
+def so3_exp(rotvec: FloatArray) -> FloatArray:
+    """3x3 rotation of a rotation vector (rad), by Rodrigues' formula (scipy's Rotation costs
+    ~0.1 ms a call, which the solver's inner loop would pay twice an iteration)."""
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = np.asarray(rotvec, dtype=float) / angle
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * Kx + (1.0 - np.cos(angle)) * (Kx @ Kx)
+
+
+def so3_log(R: FloatArray) -> FloatArray:
+    """The rotation vector (rad) of a 3x3 rotation, the inverse of `so3_exp` for angles below pi."""
+    cos_angle = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    angle = float(np.arccos(cos_angle))
+    axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0  # sin(angle) * axis
+    if angle < 1e-6:
+        return axis_sin
+    if np.pi - angle < 1e-6:  # a half turn: the axis from the symmetric part
+        from scipy.spatial.transform import Rotation
+
+        return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=float)
+    return axis_sin * (angle / np.sin(angle))
+
+
 def se3_exp(xi: FloatArray) -> FloatArray:
     """4x4 transform of the twist xi = (translation (3), rotation vector (3)) (first-order
     translation coupling: the steps here are small)."""
-    from scipy.spatial.transform import Rotation
-
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(xi[3:]).as_matrix()
+    T[:3, :3] = so3_exp(xi[3:])
     T[:3, 3] = xi[:3]
     return T
 
@@ -122,9 +145,7 @@ def se3_exp(xi: FloatArray) -> FloatArray:
 def se3_log_approx(T: FloatArray) -> FloatArray:
     """The twist (translation (3), rotation vector (3)) of `T`, with the first-order translation
     coupling of `se3_exp` (its inverse)."""
-    from scipy.spatial.transform import Rotation
-
-    return np.concatenate([np.asarray(T[:3, 3], dtype=float), Rotation.from_matrix(T[:3, :3]).as_rotvec()])
+    return np.concatenate([np.asarray(T[:3, 3], dtype=float), so3_log(np.asarray(T[:3, :3], dtype=float))])
 
 
 def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: FloatArray,
@@ -134,8 +155,9 @@ def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: 
     point-to-plane Gauss-Newton from `T_start`, each step damped by `damping` x (inliers) towards
     `T_anchor` (default `T_start`: a motion the depth leaves free ends at the anchor); and the last
     step's inlier count. Pairs farther than `outlier_m` along the normal are not used."""
-    normals, points_prev, K = target.normals, target.points, target.K
-    height, width = points_prev.shape[:2]
+    height, width = target.points.shape[:2]
+    normals, points_prev, K = target.normals.reshape(-1, 3), target.points.reshape(-1, 3), target.K
+    has_normal = np.abs(normals).sum(axis=1) > 0
     T = np.array(T_start, dtype=float)
     anchor_inv = np.linalg.inv(T if T_anchor is None else np.asarray(T_anchor, dtype=float))
     inliers = 0
@@ -147,14 +169,18 @@ def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: 
         u = np.rint(q[:, 0] / z_safe * K[0, 0] + K[0, 2]).astype(np.int64)
         v = np.rint(q[:, 1] / z_safe * K[1, 1] + K[1, 2]).astype(np.int64)
         inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        u, v = np.where(inside, u, 0), np.where(inside, v, 0)
-        n, p = normals[v, u], points_prev[v, u]
-        residual = np.einsum("nc,nc->n", n, q - p)
-        use = inside & (np.abs(n).sum(axis=1) > 0) & (np.abs(residual) < outlier_m)
-        inliers = int(use.sum())
+        flat = np.where(inside, v * width + u, 0)
+        n, p = normals[flat], points_prev[flat]
+        residual = (n * (q - p)).sum(axis=1)
+        use = inside & has_normal[flat] & (np.abs(residual) < outlier_m)
+        inliers = int(np.count_nonzero(use))
         if inliers < 6:
             break
-        J = np.concatenate([n[use], np.cross(q[use], n[use])], axis=1)
+        n_use, q_use = n[use], q[use]
+        q_cross_n = np.stack([q_use[:, 1] * n_use[:, 2] - q_use[:, 2] * n_use[:, 1],
+                              q_use[:, 2] * n_use[:, 0] - q_use[:, 0] * n_use[:, 2],
+                              q_use[:, 0] * n_use[:, 1] - q_use[:, 1] * n_use[:, 0]], axis=1)
+        J = np.concatenate([n_use, q_cross_n], axis=1)
         lam = damping * inliers
         H = J.T @ J + lam * np.eye(6)
         xi_from_anchor = se3_log_approx(T @ anchor_inv)  # left-multiplied, as the steps
@@ -189,4 +215,6 @@ __all__ = [
     "points_from_depth",
     "se3_exp",
     "se3_log_approx",
+    "so3_exp",
+    "so3_log",
 ]

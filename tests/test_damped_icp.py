@@ -14,6 +14,8 @@ from aerrnav.mapping3d.damped_icp import (
     points_from_depth,
     se3_exp,
     se3_log_approx,
+    so3_exp,
+    so3_log,
 )
 from aerrnav.mapping3d.trajectory import rotation_angle_deg
 
@@ -90,3 +92,13 @@ def test_depth_levels_sample_valid_points_once_and_align_coarse_to_fine() -> Non
     T = damped_align(current, previous, np.eye(4), ((4, 0.25, 10), (2, 0.07, 10)), 1e-3)
     error = np.linalg.inv(T_true) @ T
     assert np.linalg.norm(error[:3, 3]) < 0.01 and float(rotation_angle_deg(error[:3, :3])) < 0.3
+
+
+@pytest.mark.parametrize("rotvec", [(0.0, 0.0, 0.0), (1e-8, 0.0, 0.0), (0.1, -0.2, 0.3), (0.0, 3.0, 0.0),
+                                    (0.0, np.pi, 0.0)])
+def test_so3_exp_and_log_match_scipy(rotvec: tuple[float, float, float]) -> None:
+    from scipy.spatial.transform import Rotation
+
+    R = so3_exp(np.array(rotvec))
+    assert np.allclose(R, Rotation.from_rotvec(rotvec).as_matrix(), atol=1e-12)
+    assert np.allclose(so3_exp(so3_log(R)), R, atol=1e-9)
