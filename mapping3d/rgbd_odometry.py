@@ -1,13 +1,14 @@
-"""Frame-to-frame RGB-D odometry with Open3D's tensor pipeline, started by a coarse motion search.
+"""Frame-to-frame RGB-D odometry started by a coarse motion search (dense solve: damped
+point-to-plane, damped_icp.py, or Open3D's tensor RGB-D odometry).
 
 Per frame (`RgbdOdometry.register`):
 
     ranked = ranked_motions(previous frame, this frame)                # coarse search (or constant velocity / identity)
-    guesses = distinct_hypotheses(ranked)                              # distinct turns
-    refined = [rgbd_odometry_multi_scale(cur -> prev, from g) for g in guesses]  # dense, 3-level pyramid
+    guesses = distinct_hypotheses(ranked) + the best distinct step      # `hypotheses` turns, `step_hypotheses` steps
+    refined = [dense_solve(cur -> prev, from g) for g in guesses]       # damped_align (4 px, 2 px) or Open3D's
     steps = distinct_translations(ranked) + (last motion, robot prior)           # distinct moves
     T_prev_cur = most_supported(translation_variants(refined, guesses + steps), prior)  # no unsupported slide
-    T_prev_cur = most_supported(rgbd_odometry_multi_scale(from T_prev_cur), T_prev_cur)  # re-refined if new
+    T_prev_cur = most_supported(dense_solve(from T_prev_cur), T_prev_cur)  # with `rerefine` (off)
     T_prev_cur = damped_point_to_plane(from T_prev_cur, anchored at the prior)  # free directions: the prior's
     T_world_cam = T_world_prev @ T_prev_cur
 
@@ -28,9 +29,11 @@ target camera; with source = current and target = previous frame that is T_prev_
 current camera's pose in the previous camera's frame. Depth goes in as float32 metres
 (depth_scale 1), colour as float32 in [0, 1].
 
-Where Open3D's solver meets a singular system (a frame seeing one plane, or nothing) the frame
-is counted in `failed_frames` and solved by damped point-to-plane from the guess instead
-(damped_icp.py), which takes from the depth what it fixes and keeps the rest of the guess.
+Where Open3D's solver (dense_solver 'open3d') meets a singular system (a frame seeing one
+plane, or nothing) the frame is counted in `failed_frames` and solved by damped point-to-plane
+from the guess instead (damped_icp.py), which takes from the depth what it fixes and keeps
+the rest of the guess. The damped solver never fails that way: its damping is what keeps the
+free directions put.
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ class RgbdOdometryConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     dense_solver: DenseSolver = Field(
-        default="open3d",
+        default="damped",
         description="The dense solve from each guess: Open3D's multi-scale RGB-D odometry (`method`, "
                     "`iterations`), or damped point-to-plane on the depth (damped_icp.py, `damped_schedule`).")
     damped_schedule: tuple[tuple[int, float, int], ...] = Field(
@@ -116,7 +119,7 @@ class RgbdOdometryConfig(BaseModel):
     translation_min_score: float = Field(
         default=0.7, ge=0, le=1, description="... and score at least this fraction of the search's best.")
     rerefine: bool = Field(
-        default=True, description="Where the check keeps a motion the dense solve did not end at (another "
+        default=False, description="Where the check keeps a motion the dense solve did not end at (another "
                                   "translation), solve again from it and keep that unless the images disagree more.")
     motion_prior: MotionPrior = Field(
         default="unicycle",
@@ -145,7 +148,7 @@ class RgbdOdometryConfig(BaseModel):
     turn_min_deg: float = Field(
         default=10.0, ge=0, description="Unicycle prior: a motion turning more than this is a turn in place (deg).")
     hypotheses: int = Field(
-        default=2, ge=1, description="Search guesses refined, each turned from the others (count); the one the "
+        default=1, ge=1, description="Search guesses refined, each turned from the others (count); the one the "
                                      "images agree with best is kept.")
     hypothesis_min_turn_deg: float = Field(
         default=15.0, ge=0, description="A further guess is turned at least this from those before it (deg).")
@@ -268,8 +271,8 @@ _Frame = tuple[NDArray[np.uint8], NDArray[np.floating], "o3d.t.geometry.RGBDImag
 class RgbdOdometry:
     """Frame-to-frame dense RGB-D odometry in the world frame (module docstring).
 
-    Counters: `frames` (registered calls), `failed_frames` (Open3D found no solution; the
-    guess was kept). `T_world_cam` is the latest pose.
+    Counters: `frames` (registered calls), `failed_frames` (with dense_solver 'open3d': Open3D
+    found no solution and the fallback solved it). `T_world_cam` is the latest pose.
     """
 
     def __init__(self, config: RgbdOdometryConfig | None = None, initial_T_world_cam: FloatArray | None = None) -> None:
