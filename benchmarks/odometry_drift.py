@@ -230,7 +230,8 @@ def main() -> None:
         args.out.mkdir(parents=True, exist_ok=True)
         np.savez(args.out / "drift.npz", **data)  # type: ignore[arg-type]
     summary = report(data, args.worst)
-    summary.update({"seed": args.seed, "floors": args.floors, "frames": args.frames, "method": args.method,
+    summary.update({"sequence": str(args.sequence or sequence) if not args.replay else None,
+                    "seed": args.seed, "floors": args.floors, "frames": args.frames, "method": args.method,
                     "rgbd_config": json.loads(args.rgbd_config)})
     if args.reference != "none" and not args.replay:
         ref = track(sequence, args.reference, args.frames + 1)

@@ -42,6 +42,10 @@ class MotionSearchConfig(BaseModel):
                     "on: 0.90 against 0.69 at 4 px).")
     max_yaw_deg: float = Field(default=45.0, ge=0, description="Yaw candidates span +- this (deg).")
     yaw_step_deg: float = Field(default=7.5, gt=0, description="Yaw grid step (deg).")
+    max_pitch_deg: float = Field(
+        default=0.0, ge=0,
+        description="Tilts in place (looking up or down: about the camera's x axis, no translation) are "
+                    "candidates too, +- this in steps of `yaw_step_deg` (deg; 0: none).")
     forward_m: tuple[float, ...] = Field(
         default=(-0.1, 0.0, 0.1, 0.2, 0.3), description="Candidate moves along the optical axis (m).")
     up_m: tuple[float, ...] = Field(
@@ -102,6 +106,15 @@ def candidate_motions(yaw_deg: NDArray[np.floating], forward_m: NDArray[np.float
     return T
 
 
+def tilt_motions(pitch_deg: NDArray[np.floating]) -> FloatArray:
+    """(len(pitch), 4, 4) motions T_prev_cur tilting in place by each pitch (deg, about the
+    camera's x axis; positive: the optical axis tilts towards +y, down in the image)."""
+    a = np.radians(np.asarray(pitch_deg, dtype=float))
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, 1, 1], T[:, 1, 2], T[:, 2, 1], T[:, 2, 2] = np.cos(a), np.sin(a), -np.sin(a), np.cos(a)
+    return T
+
+
 def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours_cur: NDArray[np.float32],
                          depth_prev_m: NDArray[np.float32], colour_prev: NDArray[np.float32], K: FloatArray,
                          config: MotionSearchConfig, of_overlap: bool = False, min_overlap: float = 0.2) -> FloatArray:
@@ -149,6 +162,10 @@ def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floatin
     n_yaw = int(np.floor(config.max_yaw_deg / config.yaw_step_deg))
     yaw_deg = config.yaw_step_deg * np.arange(-n_yaw, n_yaw + 1)
     candidates = candidate_motions(yaw_deg, np.array(config.forward_m), np.array(config.up_m))
+    n_pitch = int(np.floor(config.max_pitch_deg / config.yaw_step_deg))
+    if n_pitch > 0:
+        pitch_deg = config.yaw_step_deg * np.concatenate([np.arange(-n_pitch, 0), np.arange(1, n_pitch + 1)])
+        candidates = np.concatenate([candidates, tilt_motions(pitch_deg)])
     if extra_candidates is not None:
         candidates = np.concatenate([np.asarray(extra_candidates, dtype=float).reshape(-1, 4, 4), candidates])
     scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_prev, config)
@@ -205,4 +222,5 @@ __all__ = [
     "sample_points",
     "search_motion",
     "shrink_rgbd",
+    "tilt_motions",
 ]

@@ -90,7 +90,9 @@ class RgbdOdometryConfig(BaseModel):
         default="search",
         description="Where the dense solver starts: the coarse motion search (motion_search.py, the last "
                     "motion among its candidates), the last motion, or no motion.")
-    search: MotionSearchConfig = Field(default_factory=MotionSearchConfig, description="Coarse motion search.")
+    search: MotionSearchConfig = Field(
+        default_factory=lambda: MotionSearchConfig(max_pitch_deg=45.0),
+        description="Coarse motion search (with tilts in place: a recording may look up and down).")
     max_depth_m: float = Field(default=5.0, gt=0, description="Depth beyond this is ignored (m).")
     iterations: tuple[int, int, int] = Field(
         default=(10, 5, 3), description="Gauss-Newton iterations per pyramid level, finest first (count).")
@@ -145,6 +147,11 @@ class RgbdOdometryConfig(BaseModel):
     prior_level: bool = Field(
         default=True, description="The unicycle prior moves level in the world (its rise dropped; the world's "
                                    "up from the pose so far): a rise is taken only where the depth shows it.")
+    prior_candidates: bool = Field(
+        default=True,
+        description="The search also scores the motion prior's straight motion, and it raised and lowered by each "
+                    "of the search's `up_m` (`prior_search_candidates`): a flight's step after a level one, at "
+                    "the robot's own stride rather than the grid's.")
     turn_min_deg: float = Field(
         default=10.0, ge=0, description="Unicycle prior: a motion turning more than this is a turn in place (deg).")
     hypotheses: int = Field(
@@ -225,16 +232,31 @@ def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min
     turns more than `turn_min_deg`, else the last straight motion's translation (4x4). With
     `up_prev` (the world's up in the previous camera's frame, unit), the motion is made level:
     the translation's part along `up_prev` is dropped and the rotation is only its turn about
-    `up_prev` (`turn_about`; a rise or a tilt is taken only where the depth shows it)."""
+    `up_prev`, or, turning in place by more of a tilt, only its tilt about the camera's x axis
+    (`turn_about`; a rise, a roll, a small tilt or a tilt during a turn is taken only where
+    the depth shows it)."""
     prior = np.array(T_prev_cur, dtype=float)
     turning = float(rotation_angle_deg(prior[:3, :3])) > turn_min_deg
     t = np.zeros(3) if turning else np.array(T_last_straight, dtype=float)[:3, 3]
     if up_prev is not None:
         up = np.asarray(up_prev, dtype=float)
         t = t - float(t @ up) * up
-        prior[:3, :3] = turn_about(prior[:3, :3], up)
+        # A turn about the world's up or, turning in place by more of a tilt about the camera's x
+        # axis (looking up or down), that tilt: either way no roll, and no mix of the two.
+        turn, tilt = turn_about(prior[:3, :3], up), turn_about(prior[:3, :3], np.array([1.0, 0.0, 0.0]))
+        tilting = turning and rotation_angle_deg(tilt) > rotation_angle_deg(turn)
+        prior[:3, :3] = tilt if tilting else turn
     prior[:3, 3] = t
     return prior
+
+
+def prior_search_candidates(T_prior: FloatArray, up_m: tuple[float, ...]) -> FloatArray:
+    """(1 + nonzero up_m, 4, 4): `T_prior`, then it moved by each nonzero `up_m` along the
+    camera's up axis (-y, as motion_search.candidate_motions)."""
+    candidates = np.repeat(np.asarray(T_prior, dtype=float)[None], 1 + sum(1 for u in up_m if u != 0), axis=0)
+    for i, u in enumerate(u for u in up_m if u != 0):
+        candidates[i + 1, 1, 3] -= u
+    return candidates
 
 
 def turn_about(R: FloatArray, axis: FloatArray) -> FloatArray:
@@ -297,8 +319,10 @@ class RgbdOdometry:
             previous, current = (rgb_prev, depth_prev), (rgb, depth_m)
             steps: tuple[FloatArray, ...] = ()
             if c.initial_motion == "search":
-                ranked, scores = ranked_motions(rgb_prev, depth_prev, rgb, depth_m, K, c.search,
-                                                self.T_prev_cur_last[None])
+                extras = self.T_prev_cur_last[None]
+                if c.prior_candidates:
+                    extras = np.concatenate([extras, prior_search_candidates(self._prior(np.eye(4)), c.search.up_m)])
+                ranked, scores = ranked_motions(rgb_prev, depth_prev, rgb, depth_m, K, c.search, extras)
                 guesses = distinct_hypotheses(ranked, scores, c.hypotheses, c.hypothesis_min_turn_deg,
                                               c.hypothesis_min_score)
                 if c.translations > 0:
@@ -387,6 +411,7 @@ __all__ = [
     "initial_motions",
     "initial_pose",
     "most_supported",
+    "prior_search_candidates",
     "rgbd_image",
     "tensor",
     "translation_variants",

@@ -10,8 +10,14 @@ from aerrnav.mapping3d.motion_search import (
     distinct_translations,
     projective_agreement,
     sample_points,
+    tilt_motions,
 )
-from aerrnav.mapping3d.rgbd_odometry import most_supported, turn_about, unicycle_prior
+from aerrnav.mapping3d.rgbd_odometry import (
+    most_supported,
+    prior_search_candidates,
+    turn_about,
+    unicycle_prior,
+)
 from scipy.spatial.transform import Rotation
 
 from tests.planes import ROOM, K, motion, plane_depth
@@ -111,3 +117,27 @@ def test_most_supported_breaks_ties_towards_the_prior() -> None:
     kept = most_supported(candidates, frame, frame, K, MotionSearchConfig(), 1, 5000, prior=np.eye(4),
                           tie_score=0.01, of_overlap=True)
     assert kept[0, 3] == pytest.approx(0.0)
+
+
+def test_prior_search_candidates_raise_and_lower_the_prior() -> None:
+    prior = motion((0.0, 0.0, 0.25))
+    candidates = prior_search_candidates(prior, (-0.16, 0.0, 0.16))
+    assert len(candidates) == 3 and np.allclose(candidates[0], prior)
+    assert np.allclose(candidates[1:, :3, 3], [(0.0, 0.16, 0.25), (0.0, -0.16, 0.25)])  # up is -y
+
+
+def test_tilt_motions_look_down_for_positive_pitch() -> None:
+    T = tilt_motions(np.array([30.0, -30.0]))
+    assert np.allclose(T[0, :3, 2], (0.0, 0.5, np.sqrt(3) / 2))  # the optical axis tilts towards +y
+    assert np.allclose(T[1] @ T[0], np.eye(4)) and np.allclose(T[:, :3, 3], 0.0)
+
+
+def test_level_prior_keeps_a_tilt_in_place() -> None:
+    # Looking down 30 deg (with a little roll): the prior keeps the tilt about the camera's x
+    # axis, drops the roll and any translation (a turn in place).
+    R = Rotation.from_rotvec(np.radians([30.0, 0.0, 1.0])).as_matrix()
+    T = np.eye(4)
+    T[:3, :3] = R
+    prior = unicycle_prior(T, motion((0.0, 0.0, 0.25)), 10.0, up_prev=np.array([0.0, -1.0, 0.0]))
+    kept = Rotation.from_matrix(prior[:3, :3]).as_rotvec(degrees=True)
+    assert np.allclose(kept, (30.0, 0.0, 0.0), atol=0.05) and np.allclose(prior[:3, 3], 0.0)
