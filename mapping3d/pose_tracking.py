@@ -5,8 +5,10 @@
 
 Methods (`OdometryMethod`; figures in docs/BENCHMARKS.md, "Odometry (issue 19)"):
 
-- `rgbd`: frame-to-frame Open3D tensor RGB-D odometry from a coarse motion search
-  (rgbd_odometry.py, motion_search.py).
+- `rgbd`: frame-to-frame RGB-D odometry from a coarse motion search, solved by damped
+  point-to-plane anchored at a ground-robot motion prior where the depth leaves a direction
+  free (rgbd_odometry.py, motion_search.py, damped_icp.py; Open3D's tensor RGB-D odometry
+  is its other dense solver).
 - `model`: frame-to-model tracking against a TSDF built as it goes (model_tracking.py).
 - `kiss_icp`: KISS-ICP point-to-map ICP (odometry.py) configured for a narrow-FOV depth
   camera; the coarse motion search gives it the seed a motion prior would, and its gate is
