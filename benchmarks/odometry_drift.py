@@ -16,8 +16,10 @@ A frame's error stays in every later pose, so a few frames can carry most of the
 The reference (`--reference`, tracked in the same run on the same frames): `rgbd` with the
 drift mechanisms of issue 19 off (`mechanisms_off()`: the check at half resolution among all
 points, no translation hypotheses, no re-refinement, the last motion as the tie-break, the
-guess kept where Open3D's solve is singular, no solve anchored at the prior); ATE and CPU
-time are reported as ratios to it.
+guess kept where Open3D's solve is singular, no solve anchored at the prior, no tilts or
+prior among the search's candidates, Open3D's dense solver from 2 turn hypotheses: main's
+pipeline before issue 19's drift work, up to the faster scoring); ATE and CPU time are
+reported as ratios to it.
 
 The last printed line is one JSON object with the per-class sums; `--out` also keeps the
 estimated and true poses and the per-frame figures (drift.npz) so the analysis can be rerun
@@ -110,7 +112,8 @@ def mechanisms_off() -> object:
     return RgbdOdometryConfig(search=MotionSearchConfig(previous_shrink_px=4), check_shrink_px=2, check_points=20000,
                               check_of_overlap=False, translations=0, rerefine=False,
                               motion_prior="constant_velocity", prior_tie_score=0.0, fallback="guess",
-                              anchor_to_prior=False, prior_level=False)
+                              anchor_to_prior=False, prior_level=False, prior_candidates=False,
+                              dense_solver="open3d", hypotheses=2)
 
 
 def make(method: str, T_world_cam: FloatArray, rgbd_overrides: dict[str, object] | None = None) -> object:
