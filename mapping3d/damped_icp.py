@@ -37,9 +37,10 @@ class PlaneTarget:
     K: FloatArray
 
 
-def plane_target(depth_m: NDArray[np.floating], K: FloatArray) -> PlaneTarget:
-    """The `PlaneTarget` of a depth frame (m) with intrinsics K."""
-    return PlaneTarget(points_from_depth(depth_m, K), normals_from_depth(depth_m, K), np.asarray(K, dtype=float))
+def plane_target(depth_m: NDArray[np.floating], K: FloatArray, normal_step_px: int = 1) -> PlaneTarget:
+    """The `PlaneTarget` of a depth frame (m) with intrinsics K (normals over `normal_step_px`)."""
+    return PlaneTarget(points_from_depth(depth_m, K), normals_from_depth(depth_m, K, step_px=normal_step_px),
+                       np.asarray(K, dtype=float))
 
 
 @dataclass
@@ -51,6 +52,7 @@ class DepthLevels:
     depth_m: NDArray[np.floating]
     K: FloatArray
     max_points: int
+    normal_step_px: int = 1
     _points: dict[int, FloatArray] = field(default_factory=dict, repr=False)
     _targets: dict[int, PlaneTarget] = field(default_factory=dict, repr=False)
 
@@ -74,7 +76,7 @@ class DepthLevels:
     def target(self, shrink_px: int) -> PlaneTarget:
         """The frame's `PlaneTarget` at every `shrink_px`-th pixel."""
         if shrink_px not in self._targets:
-            self._targets[shrink_px] = plane_target(*self._shrunk(shrink_px))
+            self._targets[shrink_px] = plane_target(*self._shrunk(shrink_px), self.normal_step_px)
         return self._targets[shrink_px]
 
 
@@ -87,24 +89,28 @@ def points_from_depth(depth_m: NDArray[np.floating], K: FloatArray) -> FloatArra
 
 
 def normals_from_depth(depth_m: NDArray[np.floating], K: FloatArray, max_jump_m: float = 0.05,
-                       max_jump_per_m: float = 0.15) -> FloatArray:
-    """(H, W, 3) unit normals facing the camera, from the cross product of the right and lower
-    neighbours' differences; zero where a neighbour is invalid or differs in depth by more than
-    `max_jump_m` + `max_jump_per_m` x depth (an edge; a floor seen at a grazing angle steps
-    by about a tenth of its depth from row to row)."""
+                       max_jump_per_m: float = 0.15, step_px: int = 1) -> FloatArray:
+    """(H, W, 3) unit normals facing the camera, from the cross product of the differences to
+    the neighbours `step_px` to the right and below; zero where a neighbour is invalid or
+    differs in depth by more than (`max_jump_m` + `max_jump_per_m` x depth) x `step_px` (an
+    edge; a floor seen at a grazing angle steps by about a tenth of its depth from row to row).
+    A wider step averages depth noise out of the normals (a Kinect-like sensor's noise of a few
+    mm at 2 m turns a 1 px difference's normal by tens of degrees)."""
+    s = int(step_px)
     points = points_from_depth(depth_m, K)
     z = points[..., 2]
     normals = np.zeros_like(points)
-    dx = points[:-1, 1:] - points[:-1, :-1]
-    dy = points[1:, :-1] - points[:-1, :-1]
+    base = points[:-s, :-s]
+    dx = points[:-s, s:] - base
+    dy = points[s:, :-s] - base
     cross = np.cross(dx, dy)
     norm = np.linalg.norm(cross, axis=-1)
-    ok = ((z[:-1, :-1] > 0) & (z[:-1, 1:] > 0) & (z[1:, :-1] > 0) & (norm > 1e-12)
-          & (np.abs(dx[..., 2]) < max_jump_m + max_jump_per_m * z[:-1, :-1])
-          & (np.abs(dy[..., 2]) < max_jump_m + max_jump_per_m * z[:-1, :-1]))
+    jump = (max_jump_m + max_jump_per_m * z[:-s, :-s]) * s
+    ok = ((z[:-s, :-s] > 0) & (z[:-s, s:] > 0) & (z[s:, :-s] > 0) & (norm > 1e-12)
+          & (np.abs(dx[..., 2]) < jump) & (np.abs(dy[..., 2]) < jump))
     n = np.where(ok[..., None], cross / np.maximum(norm, 1e-12)[..., None], 0.0)
-    facing = np.einsum("hwc,hwc->hw", n, points[:-1, :-1]) > 0  # towards the camera: n . p < 0
-    normals[:-1, :-1] = np.where(facing[..., None], -n, n)
+    facing = np.einsum("hwc,hwc->hw", n, base) > 0  # towards the camera: n . p < 0
+    normals[:-s, :-s] = np.where(facing[..., None], -n, n)
     return normals
 
 
@@ -148,6 +154,36 @@ def se3_log_approx(T: FloatArray) -> FloatArray:
     return np.concatenate([np.asarray(T[:3, 3], dtype=float), so3_log(np.asarray(T[:3, :3], dtype=float))])
 
 
+def plane_pairs(points_cur: FloatArray, target: PlaneTarget, T: FloatArray,
+                outlier_m: float) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Projective pairs of `points_cur` (N, 3) moved by `T` into the `target`'s camera: the moved
+    points q (N, 3), the target normals n at their pixels (N, 3), the point-to-plane residuals
+    n . (q - p) (N,), and which pairs count (inside the image, a normal there, residual within
+    `outlier_m`)."""
+    height, width = target.points.shape[:2]
+    normals, K = target.normals.reshape(-1, 3), target.K
+    q = points_cur @ T[:3, :3].T + T[:3, 3]
+    z = q[:, 2]
+    in_front = z > 1e-3
+    z_safe = np.where(in_front, z, 1.0)
+    u = np.rint(q[:, 0] / z_safe * K[0, 0] + K[0, 2]).astype(np.int64)
+    v = np.rint(q[:, 1] / z_safe * K[1, 1] + K[1, 2]).astype(np.int64)
+    inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    flat = np.where(inside, v * width + u, 0)
+    n = normals[flat]
+    residual = (n * (q - target.points.reshape(-1, 3)[flat])).sum(axis=1)
+    use = inside & (np.abs(n).sum(axis=1) > 0) & (np.abs(residual) < outlier_m)
+    return q, n, residual, use
+
+
+def plane_jacobian(q: FloatArray, n: FloatArray) -> FloatArray:
+    """(N, 6) point-to-plane Jacobian rows [n, q x n] of a left-multiplied twist (translation, rotation)."""
+    q_cross_n = np.stack([q[:, 1] * n[:, 2] - q[:, 2] * n[:, 1],
+                          q[:, 2] * n[:, 0] - q[:, 0] * n[:, 2],
+                          q[:, 0] * n[:, 1] - q[:, 1] * n[:, 0]], axis=1)
+    return np.concatenate([n, q_cross_n], axis=1)
+
+
 def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: FloatArray,
                           damping: float = 1e-3, iterations: int = 15, outlier_m: float = 0.1,
                           T_anchor: FloatArray | None = None) -> tuple[FloatArray, int]:
@@ -155,41 +191,43 @@ def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: 
     point-to-plane Gauss-Newton from `T_start`, each step damped by `damping` x (inliers) towards
     `T_anchor` (default `T_start`: a motion the depth leaves free ends at the anchor); and the last
     step's inlier count. Pairs farther than `outlier_m` along the normal are not used."""
-    height, width = target.points.shape[:2]
-    normals, points_prev, K = target.normals.reshape(-1, 3), target.points.reshape(-1, 3), target.K
-    has_normal = np.abs(normals).sum(axis=1) > 0
     T = np.array(T_start, dtype=float)
     anchor_inv = np.linalg.inv(T if T_anchor is None else np.asarray(T_anchor, dtype=float))
     inliers = 0
     for _ in range(iterations):
-        q = points_cur @ T[:3, :3].T + T[:3, 3]
-        z = q[:, 2]
-        in_front = z > 1e-3
-        z_safe = np.where(in_front, z, 1.0)
-        u = np.rint(q[:, 0] / z_safe * K[0, 0] + K[0, 2]).astype(np.int64)
-        v = np.rint(q[:, 1] / z_safe * K[1, 1] + K[1, 2]).astype(np.int64)
-        inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        flat = np.where(inside, v * width + u, 0)
-        n, p = normals[flat], points_prev[flat]
-        residual = (n * (q - p)).sum(axis=1)
-        use = inside & has_normal[flat] & (np.abs(residual) < outlier_m)
+        q, n, residual, use = plane_pairs(points_cur, target, T, outlier_m)
         inliers = int(np.count_nonzero(use))
         if inliers < 6:
             break
-        n_use, q_use = n[use], q[use]
-        q_cross_n = np.stack([q_use[:, 1] * n_use[:, 2] - q_use[:, 2] * n_use[:, 1],
-                              q_use[:, 2] * n_use[:, 0] - q_use[:, 0] * n_use[:, 2],
-                              q_use[:, 0] * n_use[:, 1] - q_use[:, 1] * n_use[:, 0]], axis=1)
-        J = np.concatenate([n_use, q_cross_n], axis=1)
+        J = plane_jacobian(q[use], n[use])
         lam = damping * inliers
         H = J.T @ J + lam * np.eye(6)
         xi_from_anchor = se3_log_approx(T @ anchor_inv)  # left-multiplied, as the steps
         g = J.T @ residual[use] + lam * xi_from_anchor
-        step = -np.linalg.solve(H, g)
+        step = -np.asarray(np.linalg.solve(H, g), dtype=np.float64)
         T = se3_exp(step) @ T
         if np.abs(step).max() < 1e-6:
             break
     return T, inliers
+
+
+def anchor_step(points_cur: FloatArray, target: PlaneTarget, T: FloatArray, T_anchor: FloatArray,
+                damping: float = 1e-3, outlier_m: float = 0.1) -> FloatArray:
+    """`T` (T_prev_cur, a solve's optimum) moved towards `T_anchor` along what the point-to-plane
+    geometry at `T` leaves free: one damped step x = lambda (H + lambda I)^-1 d, with H the
+    point-to-plane information of the pairs at `T` (as damped_point_to_plane's), lambda =
+    `damping` x pairs, d the twist from `T` to the anchor. No residual enters, so depth noise
+    cannot move `T` (only make the geometry look less free); where H pins a direction, `T`
+    stays; where it leaves one free, `T` goes to the anchor's."""
+    q, n, _, use = plane_pairs(points_cur, target, T, outlier_m)
+    inliers = int(np.count_nonzero(use))
+    if inliers < 6:
+        return np.asarray(T_anchor, dtype=float).copy()  # nothing pins anything
+    J = plane_jacobian(q[use], n[use])
+    lam = damping * inliers
+    d = se3_log_approx(np.asarray(T_anchor, dtype=float) @ np.linalg.inv(T))  # left-multiplied, as the steps
+    x = np.asarray(np.linalg.solve(J.T @ J + lam * np.eye(6), lam * d), dtype=np.float64)
+    return np.asarray(se3_exp(x) @ T, dtype=np.float64)
 
 
 def damped_align(current: DepthLevels, previous: DepthLevels, T_start: FloatArray,
@@ -208,9 +246,12 @@ def damped_align(current: DepthLevels, previous: DepthLevels, T_start: FloatArra
 __all__ = [
     "DepthLevels",
     "PlaneTarget",
+    "anchor_step",
     "damped_align",
     "damped_point_to_plane",
     "normals_from_depth",
+    "plane_jacobian",
+    "plane_pairs",
     "plane_target",
     "points_from_depth",
     "se3_exp",

@@ -42,7 +42,7 @@ import logging
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from aerrnav.mapping3d.damped_icp import DepthLevels, damped_align
+from aerrnav.mapping3d.damped_icp import DepthLevels, anchor_step, damped_align
 from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
     distinct_hypotheses,
@@ -83,6 +83,10 @@ class RgbdOdometryConfig(BaseModel):
         default=((4, 0.25, 8), (2, 0.07, 8)),
         description="The damped solver's levels, coarse first: (every n-th pixel (px), pairs farther apart "
                     "along the normal are outliers (m), iterations (count)).")
+    normal_step_px: int = Field(
+        default=1, ge=1,
+        description="The damped solves' normals come from neighbours this many pixels apart at each level (px; "
+                    "wider averages depth noise out).")
     method: DenseMethod = Field(
         default="point_to_plane",
         description="Open3D loss: point_to_plane (depth only), hybrid (depth + intensity), intensity.")
@@ -142,6 +146,12 @@ class RgbdOdometryConfig(BaseModel):
         description="After the check, damped point-to-plane (damped_icp.py) from the kept motion, damped towards "
                     "the motion prior's (its rotation, the prior's translation): a translation the depth leaves "
                     "free ends at the prior's, one it fixes comes from the depth.")
+    anchor_residuals: bool = Field(
+        default=True,
+        description="The anchored solve re-solves the depth residuals (damped_icp.damped_point_to_plane), or "
+                    "(False) takes one step by the point-to-plane information alone (damped_icp.anchor_step): "
+                    "depth noise then only makes the geometry look less constraining, it cannot move the pose "
+                    "(seed-3 2-floor survey: 0.157 m clean against 0.114 m re-solving).")
     anchor_damping: float = Field(
         default=1e-3, ge=0, description="That solve's damping towards the prior (per inlier, unitless).")
     prior_level: bool = Field(
@@ -313,7 +323,7 @@ class RgbdOdometry:
         K = np.asarray(K, dtype=float)
         image = rgbd_image(rgb, depth_m)
         c = self.config
-        levels = DepthLevels(depth_m, K, c.check_points)
+        levels = DepthLevels(depth_m, K, c.check_points, c.normal_step_px)
         if self._previous is not None:
             rgb_prev, depth_prev, image_prev, levels_prev = self._previous
             previous, current = (rgb_prev, depth_prev), (rgb, depth_m)
@@ -347,9 +357,12 @@ class RgbdOdometry:
                     again = self._refine(image, image_prev, K, T_prev_cur, levels, levels_prev)
                     T_prev_cur = most_supported(np.stack([again, T_prev_cur]), previous, current, K, c.search,
                                                 c.check_shrink_px, c.check_points, of_overlap=c.check_of_overlap)
-            if c.anchor_to_prior:
+            if c.anchor_to_prior and c.anchor_residuals:
                 T_prev_cur = damped_align(levels, levels_prev, T_prev_cur, self._one_level, c.anchor_damping,
                                           self._prior(T_prev_cur))
+            elif c.anchor_to_prior:
+                T_prev_cur = anchor_step(levels.points(c.fallback_shrink_px), levels_prev.target(c.fallback_shrink_px),
+                                         T_prev_cur, self._prior(T_prev_cur), c.anchor_damping, c.depth_outlier_m)
             self.T_world_cam = self.T_world_cam @ T_prev_cur
             self.T_prev_cur_last = T_prev_cur
             if float(rotation_angle_deg(T_prev_cur[:3, :3])) <= c.turn_min_deg:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from aerrnav.mapping3d.damped_icp import (
     DepthLevels,
+    anchor_step,
     damped_align,
     damped_point_to_plane,
     normals_from_depth,
@@ -102,3 +103,18 @@ def test_so3_exp_and_log_match_scipy(rotvec: tuple[float, float, float]) -> None
     R = so3_exp(np.array(rotvec))
     assert np.allclose(R, Rotation.from_rotvec(rotvec).as_matrix(), atol=1e-12)
     assert np.allclose(so3_exp(so3_log(R)), R, atol=1e-9)
+
+
+def test_anchor_step_moves_only_what_the_geometry_leaves_free() -> None:
+    # Facing a wall, at the true distance but slid 0.12 m along it: the step takes the slide to
+    # the anchor's and leaves the distance, which the wall pins, where it was.
+    T = motion((0.12, 0.0, 0.3))
+    depth_prev, depth_cur = plane_depth(WALL, np.eye(4)), plane_depth(WALL, motion((0.0, 0.0, 0.3)))
+    points_cur = points_from_depth(depth_cur, K)[depth_cur > 0]
+    moved = anchor_step(points_cur, plane_target(depth_prev, K), T, motion((0.0, 0.0, 0.2)))
+    assert moved[0, 3] == pytest.approx(0.0, abs=0.005)  # along the wall: the anchor's
+    assert moved[2, 3] == pytest.approx(0.3, abs=0.005)  # the distance: kept, not the anchor's 0.2
+    corner = plane_target(plane_depth(ROOM, np.eye(4)), K)
+    room_points = points_from_depth(plane_depth(ROOM, T), K)
+    room_points = room_points[room_points[..., 2] > 0]
+    assert np.allclose(anchor_step(room_points, corner, T, np.eye(4)), T, atol=0.01)  # all pinned: stays (within 1 cm)
