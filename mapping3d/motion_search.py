@@ -32,9 +32,20 @@ class MotionSearchConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    shrink_px: int = Field(default=4, ge=1, description="Images are sampled every n-th pixel for the search (px).")
+    shrink_px: int = Field(
+        default=4, ge=1, description="The current frame's points are sampled every n-th pixel for the search (px).")
+    previous_shrink_px: int = Field(
+        default=1, ge=1,
+        description="They are scored against every n-th pixel of the previous frame (px). 1: full resolution. "
+                    "On a shrunk previous frame 'no motion' scores above the true motion: only it carries "
+                    "pixels exactly onto pixel centres, any other resamples the edges (a stair step one tread "
+                    "on: 0.90 against 0.69 at 4 px).")
     max_yaw_deg: float = Field(default=45.0, ge=0, description="Yaw candidates span +- this (deg).")
     yaw_step_deg: float = Field(default=7.5, gt=0, description="Yaw grid step (deg).")
+    max_pitch_deg: float = Field(
+        default=0.0, ge=0,
+        description="Tilts in place (looking up or down: about the camera's x axis, no translation) are "
+                    "candidates too, +- this in steps of `yaw_step_deg` (deg; 0: none).")
     forward_m: tuple[float, ...] = Field(
         default=(-0.1, 0.0, 0.1, 0.2, 0.3), description="Candidate moves along the optical axis (m).")
     up_m: tuple[float, ...] = Field(
@@ -95,26 +106,49 @@ def candidate_motions(yaw_deg: NDArray[np.floating], forward_m: NDArray[np.float
     return T
 
 
+def tilt_motions(pitch_deg: NDArray[np.floating]) -> FloatArray:
+    """(len(pitch), 4, 4) motions T_prev_cur tilting in place by each pitch (deg, about the
+    camera's x axis; positive: the optical axis tilts towards +y, down in the image)."""
+    a = np.radians(np.asarray(pitch_deg, dtype=float))
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, 1, 1], T[:, 1, 2], T[:, 2, 1], T[:, 2, 2] = np.cos(a), np.sin(a), -np.sin(a), np.cos(a)
+    return T
+
+
 def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours_cur: NDArray[np.float32],
                          depth_prev_m: NDArray[np.float32], colour_prev: NDArray[np.float32], K: FloatArray,
-                         config: MotionSearchConfig) -> FloatArray:
+                         config: MotionSearchConfig, of_overlap: bool = False, min_overlap: float = 0.2) -> FloatArray:
     """(M,) fraction of `points_cur` that each candidate T_prev_cur (M, 4, 4) carries onto a pixel
-    of the previous frame with matching depth and colour (config tolerances)."""
+    of the previous frame with matching depth and colour (config tolerances).
+
+    With `of_overlap`, the fraction of those carried inside the previous image instead (a pixel
+    without depth there disagrees), and 0 where fewer than `min_overlap` of them land inside.
+    Why: counted over all points, a motion that brings more of the view into the previous
+    image scores higher wherever the surfaces it brings in are featureless, so a 30 deg turn in
+    place scores higher with a slide of 0.1-0.6 m than without (0.60 against 0.57 of all points;
+    0.996 against 0.997 of those inside)."""
     if len(points_cur) == 0:
         return np.zeros(len(T_prev_cur))
-    points_prev = np.einsum("mij,nj->mni", T_prev_cur[:, :3, :3], points_cur) + T_prev_cur[:, None, :3, 3]
-    z = points_prev[..., 2]
+    KR = K @ T_prev_cur[:, :3, :3]  # (M, 3, 3); K's last row is (0, 0, 1), so row 2 of a pixel is z
+    pixels = np.matmul(KR, points_cur.T) + (T_prev_cur[:, :3, 3] @ K.T)[:, :, None]  # (M, 3, N)
+    z = pixels[:, 2]
     in_front = z > 1e-3
     z_safe = np.where(in_front, z, 1.0)
-    u = np.rint(points_prev[..., 0] / z_safe * K[0, 0] + K[0, 2]).astype(np.int64)
-    v = np.rint(points_prev[..., 1] / z_safe * K[1, 1] + K[1, 2]).astype(np.int64)
+    u = np.rint(pixels[:, 0] / z_safe).astype(np.int64)
+    v = np.rint(pixels[:, 1] / z_safe).astype(np.int64)
     height, width = depth_prev_m.shape
     inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    u, v = np.where(inside, u, 0), np.where(inside, v, 0)
-    depth_there = depth_prev_m[v, u]
-    depth_ok = np.abs(depth_there - z) < config.depth_tolerance_m + config.depth_tolerance_per_m * z
-    colour_ok = np.abs(colour_prev[v, u] - colours_cur[None]).max(axis=-1) < config.colour_tolerance
-    return np.asarray((inside & (depth_there > 0) & depth_ok & colour_ok).mean(axis=1), dtype=float)
+    flat = np.where(inside, v * width + u, 0)
+    depth_there = depth_prev_m.ravel()[flat]
+    depth_ok = inside & (depth_there > 0) & (
+        np.abs(depth_there - z) < config.depth_tolerance_m + config.depth_tolerance_per_m * z)
+    m, n = np.nonzero(depth_ok)  # colour is compared only where the depth agrees (most candidates: few)
+    colour_ok = np.abs(colour_prev.reshape(-1, 3)[flat[m, n]] - colours_cur[n]).max(axis=-1) < config.colour_tolerance
+    agree = np.bincount(m[colour_ok], minlength=len(T_prev_cur))
+    if not of_overlap:
+        return np.asarray(agree / points_cur.shape[0], dtype=float)
+    overlap = inside.sum(axis=1)
+    return np.where(overlap >= min_overlap * points_cur.shape[0], agree / np.maximum(overlap, 1), 0.0)
 
 
 def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floating], rgb_cur: NDArray[np.uint8],
@@ -122,15 +156,19 @@ def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floatin
                    extra_candidates: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Every T_prev_cur of the grid (plus `extra_candidates`, (E, 4, 4), such as the last motion),
     best first, (M, 4, 4), and their scores (M,); all score 0 when the current frame has no depth."""
-    depth_prev, colour_prev, K_small = shrink_rgbd(rgb_prev, depth_prev_m, K, config.shrink_px)
-    depth_cur, colour_cur, _ = shrink_rgbd(rgb_cur, depth_cur_m, K, config.shrink_px)
+    depth_prev, colour_prev, K_prev = shrink_rgbd(rgb_prev, depth_prev_m, K, config.previous_shrink_px)
+    depth_cur, colour_cur, K_small = shrink_rgbd(rgb_cur, depth_cur_m, K, config.shrink_px)
     points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_small, config.max_points)
     n_yaw = int(np.floor(config.max_yaw_deg / config.yaw_step_deg))
     yaw_deg = config.yaw_step_deg * np.arange(-n_yaw, n_yaw + 1)
     candidates = candidate_motions(yaw_deg, np.array(config.forward_m), np.array(config.up_m))
+    n_pitch = int(np.floor(config.max_pitch_deg / config.yaw_step_deg))
+    if n_pitch > 0:
+        pitch_deg = config.yaw_step_deg * np.concatenate([np.arange(-n_pitch, 0), np.arange(1, n_pitch + 1)])
+        candidates = np.concatenate([candidates, tilt_motions(pitch_deg)])
     if extra_candidates is not None:
         candidates = np.concatenate([np.asarray(extra_candidates, dtype=float).reshape(-1, 4, 4), candidates])
-    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_small, config)
+    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_prev, config)
     order = np.argsort(-scores, kind="stable")
     return candidates[order], scores[order]
 
@@ -158,13 +196,31 @@ def distinct_hypotheses(ranked: FloatArray, scores: FloatArray, count: int, min_
     return ranked[kept]
 
 
+def distinct_translations(ranked: FloatArray, scores: FloatArray, count: int, min_distance_m: float,
+                          min_score_ratio: float) -> FloatArray:
+    """Up to `count` of the ranked motions, best first, each moved at least `min_distance_m` from
+    those kept before it (whatever their turn) and scored at least `min_score_ratio` of the best
+    (K, 4, 4). Why: a flight of stairs seen one tread on looks as from the last, and a corridor
+    one step on as from where it was, so "no motion" and the true step both score high; the turn
+    hypotheses alone would not offer the step to the check."""
+    kept = [0]
+    for i in range(1, len(ranked)):
+        if len(kept) >= count or scores[i] < min_score_ratio * scores[0]:
+            break
+        if np.linalg.norm(ranked[kept, :3, 3] - ranked[i, :3, 3], axis=1).min() >= min_distance_m:
+            kept.append(i)
+    return ranked[kept]
+
+
 __all__ = [
     "MotionSearchConfig",
     "candidate_motions",
     "distinct_hypotheses",
+    "distinct_translations",
     "projective_agreement",
     "ranked_motions",
     "sample_points",
     "search_motion",
     "shrink_rgbd",
+    "tilt_motions",
 ]

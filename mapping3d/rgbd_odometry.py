@@ -1,11 +1,27 @@
-"""Frame-to-frame RGB-D odometry with Open3D's tensor pipeline, started by a coarse motion search.
+"""Frame-to-frame RGB-D odometry started by a coarse motion search (dense solve: damped
+point-to-plane, damped_icp.py, or Open3D's tensor RGB-D odometry).
 
 Per frame (`RgbdOdometry.register`):
 
-    guesses = initial_motions(previous frame, this frame)              # search / constant velocity / identity
-    refined = [rgbd_odometry_multi_scale(cur -> prev, from g) for g in guesses]  # dense, 3-level pyramid
-    T_prev_cur = most_supported(translation_variants(refined, guesses, last motion))  # no unsupported slide
+    ranked = ranked_motions(previous frame, this frame)                # coarse search (or constant velocity / identity)
+    guesses = distinct_hypotheses(ranked) + the best distinct step      # `hypotheses` turns, `step_hypotheses` steps
+    refined = [dense_solve(cur -> prev, from g) for g in guesses]       # damped_align (4 px, 2 px) or Open3D's
+    steps = distinct_translations(ranked) + (last motion, robot prior)           # distinct moves
+    T_prev_cur = most_supported(translation_variants(refined, guesses + steps), prior)  # no unsupported slide
+    T_prev_cur = most_supported(dense_solve(from T_prev_cur), T_prev_cur)  # with `rerefine` (off)
+    T_prev_cur = damped_point_to_plane(from T_prev_cur, anchored at the prior)  # free directions: the prior's
     T_world_cam = T_world_prev @ T_prev_cur
+
+The check (`most_supported`) scores every candidate by how many of the current frame's points
+land on a pixel of the previous frame with matching depth and colour, at the previous frame's
+full resolution: on a shrunk previous frame "no motion" is favoured, because only it maps
+pixels exactly onto pixel centres while any other motion resamples the edges. Candidates
+within `prior_tie_score` of the best are tied, and the tie goes to the one nearest the robot
+motion prior (`motion_prior`). The last step (`anchor_to_prior`) settles what neither the check
+nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
+(the kept rotation, the prior's translation, level in the world with `prior_level`), so a
+translation the depth leaves free (along a corridor, along a wall filling the view, up a
+wall) ends at the prior's and one it fixes comes from the depth.
 
 Frames. Open3D's odometry works in the camera frame of frames.py (OpenCV: x right, y down,
 z forward) and returns `source_to_target`, the transform taking source-camera points into the
@@ -13,8 +29,11 @@ target camera; with source = current and target = previous frame that is T_prev_
 current camera's pose in the previous camera's frame. Depth goes in as float32 metres
 (depth_scale 1), colour as float32 in [0, 1].
 
-Where Open3D's solver meets a singular system (a frame seeing one plane, or nothing) the
-guess is kept and the frame counted in `failed_frames`.
+Where Open3D's solver (dense_solver 'open3d') meets a singular system (a frame seeing one
+plane, or nothing) the frame is counted in `failed_frames` and solved by damped point-to-plane
+from the guess instead (damped_icp.py), which takes from the depth what it fixes and keeps
+the rest of the guess. The damped solver never fails that way: its damping is what keeps the
+free directions put.
 """
 
 from __future__ import annotations
@@ -23,14 +42,17 @@ import logging
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from aerrnav.mapping3d.damped_icp import DepthLevels, anchor_step, damped_align
 from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
     distinct_hypotheses,
+    distinct_translations,
     projective_agreement,
     ranked_motions,
     sample_points,
     shrink_rgbd,
 )
+from aerrnav.mapping3d.trajectory import rotation_angle_deg
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -43,7 +65,9 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 DenseMethod = Literal["point_to_plane", "hybrid", "intensity"]
+DenseSolver = Literal["open3d", "damped"]
 InitialMotion = Literal["search", "constant_velocity", "identity"]
+MotionPrior = Literal["unicycle", "constant_velocity"]
 
 
 class RgbdOdometryConfig(BaseModel):
@@ -51,6 +75,18 @@ class RgbdOdometryConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    dense_solver: DenseSolver = Field(
+        default="damped",
+        description="The dense solve from each guess: Open3D's multi-scale RGB-D odometry (`method`, "
+                    "`iterations`), or damped point-to-plane on the depth (damped_icp.py, `damped_schedule`).")
+    damped_schedule: tuple[tuple[int, float, int], ...] = Field(
+        default=((4, 0.25, 8), (2, 0.07, 8)),
+        description="The damped solver's levels, coarse first: (every n-th pixel (px), pairs farther apart "
+                    "along the normal are outliers (m), iterations (count)).")
+    normal_step_px: int = Field(
+        default=1, ge=1,
+        description="The damped solves' normals come from neighbours this many pixels apart at each level (px; "
+                    "wider averages depth noise out).")
     method: DenseMethod = Field(
         default="point_to_plane",
         description="Open3D loss: point_to_plane (depth only), hybrid (depth + intensity), intensity.")
@@ -58,7 +94,9 @@ class RgbdOdometryConfig(BaseModel):
         default="search",
         description="Where the dense solver starts: the coarse motion search (motion_search.py, the last "
                     "motion among its candidates), the last motion, or no motion.")
-    search: MotionSearchConfig = Field(default_factory=MotionSearchConfig, description="Coarse motion search.")
+    search: MotionSearchConfig = Field(
+        default_factory=lambda: MotionSearchConfig(max_pitch_deg=45.0),
+        description="Coarse motion search (with tilts in place: a recording may look up and down).")
     max_depth_m: float = Field(default=5.0, gt=0, description="Depth beyond this is ignored (m).")
     iterations: tuple[int, int, int] = Field(
         default=(10, 5, 3), description="Gauss-Newton iterations per pyramid level, finest first (count).")
@@ -67,13 +105,67 @@ class RgbdOdometryConfig(BaseModel):
     depth_huber_m: float = Field(default=0.05, gt=0, description="Huber width of the depth residual (m).")
     intensity_huber: float = Field(default=0.1, gt=0, description="Huber width of the intensity residual ([0, 1]).")
     check_shrink_px: int | None = Field(
-        default=2, ge=1,
-        description="Check of the refined motions at every n-th pixel (None: off, the first guess's is kept): "
-                    "the dense solve's translation is kept only where the images agree better with it than "
-                    "with the search's or the last motion's (px).")
-    check_points: int = Field(default=20000, ge=10, description="Points the translation check scores (count).")
+        default=1, ge=1,
+        description="Check of the refined motions on every n-th pixel of the previous frame (None: off, the "
+                    "first guess's is kept): the dense solve's translation is kept only where the images agree "
+                    "better with it than with the search's, the last motion's or the prior's (px). 1: full "
+                    "resolution, where 'no motion' has no resampling advantage at edges.")
+    check_points: int = Field(default=5000, ge=10, description="Points of the current frame the check scores (count).")
+    check_of_overlap: bool = Field(
+        default=True, description="The check scores the fraction of points agreeing among those a motion carries "
+                                  "inside the previous image, not among all (motion_search.projective_agreement).")
+    translations: int = Field(
+        default=4, ge=0, description="Search motions with distinct translations offered to the check as well, "
+                                     "with the refined turn (count; 0: off).")
+    step_hypotheses: int = Field(
+        default=1, ge=0, description="Of those, the best ones at least `translation_min_distance_m` from every "
+                                     "turn guess are refined too, as guesses of their own (count).")
+    translation_min_distance_m: float = Field(
+        default=0.1, ge=0, description="Those translations are at least this far apart (m).")
+    translation_min_score: float = Field(
+        default=0.7, ge=0, le=1, description="... and score at least this fraction of the search's best.")
+    rerefine: bool = Field(
+        default=False, description="Where the check keeps a motion the dense solve did not end at (another "
+                                  "translation), solve again from it and keep that unless the images disagree more.")
+    motion_prior: MotionPrior = Field(
+        default="unicycle",
+        description="Tie-break among motions the check scores alike (no prior of magnitude beyond that): "
+                    "'unicycle', a ground robot that turns in place or moves on as on its last straight motion; "
+                    "'constant_velocity', the last motion's translation.")
+    prior_tie_score: float = Field(
+        default=0.002, ge=0, description="Check scores within this of the best are a tie (fraction of points).")
+    fallback: Literal["damped", "guess"] = Field(
+        default="damped",
+        description="Where Open3D's solve is singular (one plane in view): damped point-to-plane from the guess "
+                    "(damped_icp.py: what the depth fixes from it, the rest from the guess), or the guess.")
+    fallback_shrink_px: int = Field(default=2, ge=1, description="The fallback works on every n-th pixel (px).")
+    fallback_damping: float = Field(
+        default=1e-3, ge=0, description="The fallback's damping towards the guess (per inlier, unitless).")
+    anchor_to_prior: bool = Field(
+        default=True,
+        description="After the check, damped point-to-plane (damped_icp.py) from the kept motion, damped towards "
+                    "the motion prior's (its rotation, the prior's translation): a translation the depth leaves "
+                    "free ends at the prior's, one it fixes comes from the depth.")
+    anchor_residuals: bool = Field(
+        default=True,
+        description="The anchored solve re-solves the depth residuals (damped_icp.damped_point_to_plane), or "
+                    "(False) takes one step by the point-to-plane information alone (damped_icp.anchor_step): "
+                    "depth noise then only makes the geometry look less constraining, it cannot move the pose "
+                    "(seed-3 2-floor survey: 0.157 m clean against 0.114 m re-solving).")
+    anchor_damping: float = Field(
+        default=1e-3, ge=0, description="That solve's damping towards the prior (per inlier, unitless).")
+    prior_level: bool = Field(
+        default=True, description="The unicycle prior moves level in the world (its rise dropped; the world's "
+                                   "up from the pose so far): a rise is taken only where the depth shows it.")
+    prior_candidates: bool = Field(
+        default=True,
+        description="The search also scores the motion prior's straight motion, and it raised and lowered by each "
+                    "of the search's `up_m` (`prior_search_candidates`): a flight's step after a level one, at "
+                    "the robot's own stride rather than the grid's.")
+    turn_min_deg: float = Field(
+        default=10.0, ge=0, description="Unicycle prior: a motion turning more than this is a turn in place (deg).")
     hypotheses: int = Field(
-        default=2, ge=1, description="Search guesses refined, each turned from the others (count); the one the "
+        default=1, ge=1, description="Search guesses refined, each turned from the others (count); the one the "
                                      "images agree with best is kept.")
     hypothesis_min_turn_deg: float = Field(
         default=15.0, ge=0, description="A further guess is turned at least this from those before it (deg).")
@@ -124,15 +216,70 @@ def initial_pose(initial_T_world_cam: FloatArray | None) -> FloatArray:
 
 def most_supported(candidates: FloatArray, previous: tuple[NDArray[np.uint8], NDArray[np.floating]],
                    current: tuple[NDArray[np.uint8], NDArray[np.floating]], K: FloatArray,
-                   search: MotionSearchConfig, shrink_px: int, max_points: int) -> FloatArray:
-    """The first of the candidate motions T_prev_cur (M, 4, 4) with which the images agree best
-    (motion_search.projective_agreement with the `search` tolerances, on up to `max_points`
-    pixels every `shrink_px`)."""
+                   search: MotionSearchConfig, shrink_px: int, max_points: int,
+                   prior: FloatArray | None = None, tie_score: float = 0.0, of_overlap: bool = False) -> FloatArray:
+    """The candidate motion T_prev_cur (M, 4, 4) with which the images agree best
+    (motion_search.projective_agreement with the `search` tolerances: up to `max_points` points
+    of the current frame's pixels against the previous frame's every `shrink_px`-th pixel).
+    Candidates within `tie_score` of the best tie; the tie goes to the one whose translation is
+    nearest `prior`'s (a 4x4 motion), or without a prior to the first. `of_overlap`: scored
+    among the points each carries inside the previous image (projective_agreement)."""
     depth_prev, colour_prev, K_small = shrink_rgbd(previous[0], previous[1], K, shrink_px)
-    depth_cur, colour_cur, _ = shrink_rgbd(current[0], current[1], K, shrink_px)
-    points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_small, max_points)
-    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_small, search)
-    return np.asarray(candidates[int(np.flatnonzero(scores >= scores.max())[0])], dtype=float)
+    depth_cur, colour_cur, K_cur = shrink_rgbd(current[0], current[1], K, 1)
+    points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_cur, max_points)
+    scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_small, search,
+                                  of_overlap)
+    tied = np.flatnonzero(scores >= scores.max() - tie_score)
+    if prior is not None and len(tied) > 1:
+        tied = tied[np.argsort(np.linalg.norm(candidates[tied, :3, 3] - prior[:3, 3], axis=1), kind="stable")]
+    return np.asarray(candidates[int(tied[0])], dtype=float)
+
+
+def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min_deg: float,
+                   up_prev: FloatArray | None = None) -> FloatArray:
+    """The motion a ground robot that turns in place and otherwise moves on as on its last straight
+    motion `T_last_straight` would make with `T_prev_cur`'s rotation: no translation when that
+    turns more than `turn_min_deg`, else the last straight motion's translation (4x4). With
+    `up_prev` (the world's up in the previous camera's frame, unit), the motion is made level:
+    the translation's part along `up_prev` is dropped and the rotation is only its turn about
+    `up_prev`, or, turning in place by more of a tilt, only its tilt about the camera's x axis
+    (`turn_about`; a rise, a roll, a small tilt or a tilt during a turn is taken only where
+    the depth shows it)."""
+    prior = np.array(T_prev_cur, dtype=float)
+    turning = float(rotation_angle_deg(prior[:3, :3])) > turn_min_deg
+    t = np.zeros(3) if turning else np.array(T_last_straight, dtype=float)[:3, 3]
+    if up_prev is not None:
+        up = np.asarray(up_prev, dtype=float)
+        t = t - float(t @ up) * up
+        # A turn about the world's up or, turning in place by more of a tilt about the camera's x
+        # axis (looking up or down), that tilt: either way no roll, and no mix of the two.
+        turn, tilt = turn_about(prior[:3, :3], up), turn_about(prior[:3, :3], np.array([1.0, 0.0, 0.0]))
+        tilting = turning and rotation_angle_deg(tilt) > rotation_angle_deg(turn)
+        prior[:3, :3] = tilt if tilting else turn
+    prior[:3, 3] = t
+    return prior
+
+
+def prior_search_candidates(T_prior: FloatArray, up_m: tuple[float, ...]) -> FloatArray:
+    """(1 + nonzero up_m, 4, 4): `T_prior`, then it moved by each nonzero `up_m` along the
+    camera's up axis (-y, as motion_search.candidate_motions)."""
+    candidates = np.repeat(np.asarray(T_prior, dtype=float)[None], 1 + sum(1 for u in up_m if u != 0), axis=0)
+    for i, u in enumerate(u for u in up_m if u != 0):
+        candidates[i + 1, 1, 3] -= u
+    return candidates
+
+
+def turn_about(R: FloatArray, axis: FloatArray) -> FloatArray:
+    """The rotation about the unit `axis` nearest `R` (3x3): the twist of R's swing-twist
+    decomposition (the quaternion's vector part projected onto the axis)."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    along = float(np.dot((x, y, z), axis))
+    norm = float(np.hypot(w, along))
+    if norm < 1e-12:  # a half turn about an axis perpendicular to `axis`: no turn about it
+        return np.eye(3)
+    return np.asarray(Rotation.from_quat([*(along / norm * np.asarray(axis)), w / norm]).as_matrix(), dtype=float)
 
 
 def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray, ...]) -> FloatArray:
@@ -150,20 +297,24 @@ def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray,
     return variants
 
 
+_Frame = tuple[NDArray[np.uint8], NDArray[np.floating], "o3d.t.geometry.RGBDImage", DepthLevels]  # rgb, depth, image, levels
+
+
 class RgbdOdometry:
     """Frame-to-frame dense RGB-D odometry in the world frame (module docstring).
 
-    Counters: `frames` (registered calls), `failed_frames` (Open3D found no solution; the
-    guess was kept). `T_world_cam` is the latest pose.
+    Counters: `frames` (registered calls), `failed_frames` (with dense_solver 'open3d': Open3D
+    found no solution and the fallback solved it). `T_world_cam` is the latest pose.
     """
 
     def __init__(self, config: RgbdOdometryConfig | None = None, initial_T_world_cam: FloatArray | None = None) -> None:
         self.config = config or RgbdOdometryConfig()
         self.T_world_cam = initial_pose(initial_T_world_cam)
         self.T_prev_cur_last = np.eye(4)
+        self.T_last_straight = np.eye(4)  # the last motion that did not turn (unicycle prior)
         self.frames = 0
         self.failed_frames = 0
-        self._previous: tuple[NDArray[np.uint8], NDArray[np.floating], o3d.t.geometry.RGBDImage] | None = None
+        self._previous: _Frame | None = None
 
     def register(self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating], K: FloatArray) -> FloatArray:
         """Register one frame (rgb (H, W, 3) uint8, depth_m (H, W) m, K 3x3); returns its T_world_cam.
@@ -171,31 +322,79 @@ class RgbdOdometry:
         self.frames += 1
         K = np.asarray(K, dtype=float)
         image = rgbd_image(rgb, depth_m)
+        c = self.config
+        levels = DepthLevels(depth_m, K, c.check_points, c.normal_step_px)
         if self._previous is not None:
-            rgb_prev, depth_prev, image_prev = self._previous
-            c = self.config
-            guesses = initial_motions(c.initial_motion, (rgb_prev, depth_prev), (rgb, depth_m), K,
-                                      self.T_prev_cur_last, c.search, c.hypotheses, c.hypothesis_min_turn_deg,
-                                      c.hypothesis_min_score)
-            refined = [self._refine(image, image_prev, K, guess) for guess in guesses]
+            rgb_prev, depth_prev, image_prev, levels_prev = self._previous
+            previous, current = (rgb_prev, depth_prev), (rgb, depth_m)
+            steps: tuple[FloatArray, ...] = ()
+            if c.initial_motion == "search":
+                extras = self.T_prev_cur_last[None]
+                if c.prior_candidates:
+                    extras = np.concatenate([extras, prior_search_candidates(self._prior(np.eye(4)), c.search.up_m)])
+                ranked, scores = ranked_motions(rgb_prev, depth_prev, rgb, depth_m, K, c.search, extras)
+                guesses = distinct_hypotheses(ranked, scores, c.hypotheses, c.hypothesis_min_turn_deg,
+                                              c.hypothesis_min_score)
+                if c.translations > 0:
+                    steps = tuple(distinct_translations(ranked, scores, c.translations, c.translation_min_distance_m,
+                                                        c.translation_min_score))
+                    apart = [T for T in steps if np.linalg.norm(guesses[:, :3, 3] - T[:3, 3], axis=1).min()
+                             >= c.translation_min_distance_m]
+                    guesses = np.concatenate([guesses, np.array(apart[:c.step_hypotheses]).reshape(-1, 4, 4)])
+            else:
+                guesses = initial_motions(c.initial_motion, previous, current, K, self.T_prev_cur_last, c.search)
+            refined = [self._refine(image, image_prev, K, guess, levels, levels_prev) for guess in guesses]
             if c.check_shrink_px is None:
                 T_prev_cur = refined[0]
             else:
-                variants = np.concatenate([translation_variants(T, (self.T_prev_cur_last, guess))
+                prior = self._prior(refined[0])
+                variants = np.concatenate([translation_variants(T, (self.T_prev_cur_last, self._prior(T), guess, *steps))
                                            for T, guess in zip(refined, guesses, strict=True)])
-                T_prev_cur = most_supported(variants, (rgb_prev, depth_prev), (rgb, depth_m), K, c.search,
-                                            c.check_shrink_px, c.check_points)
+                T_prev_cur = most_supported(variants, previous, current, K, c.search, c.check_shrink_px,
+                                            c.check_points, prior, c.prior_tie_score, c.check_of_overlap)
+                moved_off = min(float(np.abs(T_prev_cur - T).max()) for T in refined) > 1e-6
+                if c.rerefine and moved_off:
+                    again = self._refine(image, image_prev, K, T_prev_cur, levels, levels_prev)
+                    T_prev_cur = most_supported(np.stack([again, T_prev_cur]), previous, current, K, c.search,
+                                                c.check_shrink_px, c.check_points, of_overlap=c.check_of_overlap)
+            if c.anchor_to_prior and c.anchor_residuals:
+                T_prev_cur = damped_align(levels, levels_prev, T_prev_cur, self._one_level, c.anchor_damping,
+                                          self._prior(T_prev_cur))
+            elif c.anchor_to_prior:
+                T_prev_cur = anchor_step(levels.points(c.fallback_shrink_px), levels_prev.target(c.fallback_shrink_px),
+                                         T_prev_cur, self._prior(T_prev_cur), c.anchor_damping, c.depth_outlier_m)
             self.T_world_cam = self.T_world_cam @ T_prev_cur
             self.T_prev_cur_last = T_prev_cur
-        self._previous = (rgb, depth_m, image)
+            if float(rotation_angle_deg(T_prev_cur[:3, :3])) <= c.turn_min_deg:
+                self.T_last_straight = T_prev_cur
+        self._previous = (rgb, depth_m, image, levels)
         return self.T_world_cam
 
+    @property
+    def _one_level(self) -> tuple[tuple[int, float, int], ...]:
+        """The fallback's and the anchored solve's schedule: one level at `fallback_shrink_px`."""
+        return ((self.config.fallback_shrink_px, self.config.depth_outlier_m, 15),)
+
+    def _prior(self, T_prev_cur: FloatArray) -> FloatArray:
+        """The motion prior's motion with `T_prev_cur`'s rotation (config `motion_prior`)."""
+        if self.config.motion_prior == "constant_velocity":
+            prior = np.array(T_prev_cur, dtype=float)
+            prior[:3, 3] = self.T_prev_cur_last[:3, 3]
+            return prior
+        up_prev = self.T_world_cam[2, :3] if self.config.prior_level else None  # R_world_cam^T (0, 0, 1)
+        return unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg, up_prev)
+
     def _refine(self, image: o3d.t.geometry.RGBDImage, image_prev: o3d.t.geometry.RGBDImage, K: FloatArray,
-                guess: FloatArray) -> FloatArray:
-        """Open3D multi-scale odometry of `image` onto `image_prev` from `guess`: T_prev_cur."""
+                guess: FloatArray, levels: DepthLevels, levels_prev: DepthLevels) -> FloatArray:
+        """The dense solve of the current frame onto the previous from `guess`: T_prev_cur. Open3D's
+        multi-scale odometry of `image` onto `image_prev` (where it finds the system singular, the
+        damped point-to-plane fallback (`fallback`) on the depth levels, or the guess), or with
+        `dense_solver` 'damped' damped point-to-plane on the levels of `damped_schedule`."""
         from open3d.t.pipelines import odometry
 
         c = self.config
+        if c.dense_solver == "damped":
+            return damped_align(levels, levels_prev, guess, c.damped_schedule, c.fallback_damping)
         methods = {"point_to_plane": odometry.Method.PointToPlane, "hybrid": odometry.Method.Hybrid,
                    "intensity": odometry.Method.Intensity}
         criteria = [odometry.OdometryConvergenceCriteria(n) for n in c.iterations]
@@ -206,21 +405,29 @@ class RgbdOdometry:
                 methods[c.method], params)
         except RuntimeError as error:  # Open3D: "Singular 6x6 linear system detected, tracking failed."
             self.failed_frames += 1
-            log.info("frame %d: dense odometry failed (%s); keeping the initial motion", self.frames,
-                     str(error).strip().splitlines()[-1][:120])
-            return guess
+            log.info("frame %d: dense odometry failed (%s); %s", self.frames,
+                     str(error).strip().splitlines()[-1][:120],
+                     "damped point-to-plane instead" if c.fallback == "damped" else "keeping the initial motion")
+            if c.fallback == "guess":
+                return guess
+            return damped_align(levels, levels_prev, guess, self._one_level, c.fallback_damping)
         return np.asarray(result.transformation.numpy(), dtype=float)
 
 
 __all__ = [
     "DenseMethod",
+    "DenseSolver",
     "InitialMotion",
+    "MotionPrior",
     "RgbdOdometry",
     "RgbdOdometryConfig",
     "initial_motions",
     "initial_pose",
     "most_supported",
+    "prior_search_candidates",
     "rgbd_image",
     "tensor",
     "translation_variants",
+    "turn_about",
+    "unicycle_prior",
 ]
