@@ -17,8 +17,8 @@ land on a pixel of the previous frame with matching depth and colour, at the pre
 full resolution: on a shrunk previous frame "no motion" is favoured, because only it maps
 pixels exactly onto pixel centres while any other motion resamples the edges. Candidates
 within `prior_tie_score` of the best are tied, and the tie goes to the one nearest the robot
-motion prior (`motion_prior`). The last step (`anchor_to_prior`) settles what neither the check
-nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
+motion prior (`motion_prior`). An optional last step (`anchor_to_prior`; off by default: with it
+and the damped solver noisy depth drifted 4 m) settles what neither the check nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
 (the kept rotation, the prior's translation, level in the world with `prior_level`), so a
 translation the depth leaves free (along a corridor, along a wall filling the view, up a
 wall) ends at the prior's and one it fixes comes from the depth.
@@ -76,9 +76,11 @@ class RgbdOdometryConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     dense_solver: DenseSolver = Field(
-        default="damped",
+        default="open3d",
         description="The dense solve from each guess: Open3D's multi-scale RGB-D odometry (`method`, "
-                    "`iterations`), or damped point-to-plane on the depth (damped_icp.py, `damped_schedule`).")
+                    "`iterations`), or damped point-to-plane on the depth (damped_icp.py, `damped_schedule`). "
+                    "Damped is the better on clean depth (with anchor_to_prior: 0.114 m ATE against 0.502 m on the "
+                    "seed-3 2-floor survey) and breaks down on noisy depth (4.42 m against 1.105 m).")
     damped_schedule: tuple[tuple[int, float, int], ...] = Field(
         default=((4, 0.25, 8), (2, 0.07, 8)),
         description="The damped solver's levels, coarse first: (every n-th pixel (px), pairs farther apart "
@@ -142,7 +144,7 @@ class RgbdOdometryConfig(BaseModel):
     fallback_damping: float = Field(
         default=1e-3, ge=0, description="The fallback's damping towards the guess (per inlier, unitless).")
     anchor_to_prior: bool = Field(
-        default=True,
+        default=False,
         description="After the check, damped point-to-plane (damped_icp.py) from the kept motion, damped towards "
                     "the motion prior's (its rotation, the prior's translation): a translation the depth leaves "
                     "free ends at the prior's, one it fixes comes from the depth.")
