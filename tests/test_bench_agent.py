@@ -1,0 +1,44 @@
+"""benchmarks/agent.py's pieces (not a run): `--overrides` parsing and its config reaching the agent."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "agent.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_agent", BENCH)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_overrides_are_a_yaml_or_json_mapping(bench) -> None:
+    assert bench.parse_overrides("{motion: {contact_max_detour_m: 2.5}}") == {"motion": {"contact_max_detour_m": 2.5}}
+    assert bench.parse_overrides('{"climb": {"walk_to_foot": false}}') == {"climb": {"walk_to_foot": False}}
+    for bad in ("[1, 2]", "just text", "{unclosed: [", "3"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            bench.parse_overrides(bad)
+
+
+def test_overrides_reach_every_preset_and_a_wrong_field_is_named(bench) -> None:
+    from aerrnav.agent.config import ConfigError
+    from aerrnav.agent.factory import make_aerr_agent
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+
+    scene = generate_house(1, HouseConfig(n_floors=(2, 2)))
+    overrides = bench.parse_overrides("{motion: {contact_max_detour_m: 2.5}, climb: {walk_to_foot: false}}")
+    for preset in ("aerr", "greedy_value"):
+        agent = make_aerr_agent(scene, preset, False, 0, overrides=overrides)
+        assert agent.config.motion.contact_max_detour_m == 2.5 and not agent.config.climb.walk_to_foot
+    with pytest.raises(ConfigError, match="no_such_field"):
+        make_aerr_agent(scene, "aerr", False, 0, overrides={"motion": {"no_such_field": 1}})
