@@ -13,7 +13,8 @@ is kept across houses: a house whose goal categories are on every floor can have
 embedded backends. Runs: the full agent with a perfect detector, the full agent with the
 noisy detector, and the two baselines, all on the same episodes. Per-episode results go to
 `--out` as JSONL while the run goes on, house by house; `--summarize <jsonl>` reports on
-the houses every run finished (a run cut short). Once the runs are done, the first house's
+the houses every run finished (a run cut short); `--overrides YAML` lays a partial agent config
+over every run's preset (a switch tried on the dev split; the JSON line records it). Once the runs are done, the first house's
 first `--timing-episodes` episodes are run again in this process alone, full agent and
 greedy-value baseline: `agent_step_ms` is the full agent's median compute per step there
 (the runs' own median, measured while the workers share the cores, is
@@ -183,7 +184,7 @@ def main() -> None:
                         help="Folder for each episode's per-step records (JSONL; dev split only: the test split is not traced).")
     parser.add_argument("--overrides", type=parse_overrides, default=None,
                         help="A partial agent config laid over every run's preset, as YAML or JSON (for example "
-                             "'{slow_thinking: {hold_radius_m: 2.5}}'): a switch tried on the dev split.")
+                             "'{motion: {contact_max_detour_m: 2.5}}'): a switch tried on the dev split.")
     parser.add_argument("--summarize", type=Path, default=None,
                         help="Only report on an existing per-episode JSONL (a run cut short): the houses every run finished.")
     args = parser.parse_args()
@@ -192,6 +193,8 @@ def main() -> None:
     runs = [r for r in args.runs.split(",") if r]
     if unknown := [r for r in runs if r not in ALL_RUNS]:
         parser.error(f"unknown runs {unknown}; known: {', '.join(ALL_RUNS)}")
+    if args.overrides:
+        check_overrides(parser, args.overrides, runs)
     t0 = time.time()
     if args.summarize is not None:
         report(finished_houses(args.summarize, runs), runs, args, None, None)
@@ -225,6 +228,18 @@ def parse_overrides(text: str) -> dict:
     if not isinstance(value, dict):
         raise argparse.ArgumentTypeError(f"a mapping of config sections is needed, got {text!r}")
     return value
+
+
+def check_overrides(parser: argparse.ArgumentParser, overrides: dict, runs: list[str]) -> None:
+    """Each run's preset with `overrides` laid over it validates (else a one-line parser error naming the field)."""
+    from aerrnav.agent.config import ConfigError
+    from aerrnav.agent.factory import preset_config
+
+    for run in runs:
+        try:
+            preset_config(ALL_RUNS[run][0], overrides)
+        except ConfigError as e:
+            parser.error(f"--overrides: {e}")
 
 
 def resolve_split(args: argparse.Namespace) -> None:

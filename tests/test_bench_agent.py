@@ -42,3 +42,7 @@ def test_overrides_reach_every_preset_and_a_wrong_field_is_named(bench) -> None:
         assert agent.config.motion.contact_max_detour_m == 2.5 and not agent.config.climb.walk_to_foot
     with pytest.raises(ConfigError, match="no_such_field"):
         make_aerr_agent(scene, "aerr", False, 0, overrides={"motion": {"no_such_field": 1}})
+    parser = argparse.ArgumentParser()
+    with pytest.raises(SystemExit):  # before any worker starts: the parser's one-line error
+        bench.check_overrides(parser, {"motion": {"no_such_field": 1}}, ["aerr", "greedy_value"])
+    bench.check_overrides(parser, overrides, ["aerr", "greedy_value"])
