@@ -2,24 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 from aerrnav.datasets.houses import HouseConfig
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "hm3d_layout.py"
+from tests.bench_support import load_benchmark
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("bench_hm3d_layout", BENCH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("hm3d_layout.py", "bench_hm3d_layout")
 
 
 @pytest.mark.slow

@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
 
+from tests.bench_support import load_benchmark
 from tests.planes import motion
 
 
 def _drift_module() -> ModuleType:
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "odometry_drift.py"
-    spec = importlib.util.spec_from_file_location("odometry_drift", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["odometry_drift"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("odometry_drift.py", "odometry_drift")
 
 
 def test_drift_attribution_finds_the_one_bad_frame() -> None:

@@ -2,25 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 from aerrnav.agent.config import PerceptionBackendConfig
 from aerrnav.agent.perception_noise import REALISTIC, PerceptionNoise
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "perception.py"
+from tests.bench_support import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_perception", BENCH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("perception.py", "bench_perception")
 
 
 def test_the_baselines_are_both_benchmark_presets(bench) -> None:
