@@ -195,9 +195,9 @@ class Motion:
         layers.clear_contacts()
         free = self._without_pinches(ctx, layers, traversable_mask(layers, allow_unknown=allow_unknown, stairs=stairs))
         bare = shortest_path(free, layers.frame, ctx.xy, goal_xy, snap_m=self.config.snap_m)
-        if bare is not None and length > path_length_m(bare) + limit:
-            log.info("step %d: a %.1f m detour around %d contact cells; contacts cleared", ctx.step,
-                     length - path_length_m(bare), len(kept))
+        saved_m = length - path_length_m(bare) if bare is not None else 0.0
+        if bare is not None and saved_m > limit:
+            log.info("step %d: a %.1f m detour around %d contact cells; contacts cleared", ctx.step, saved_m, len(kept))
             self.state.contacts_cleared += 1
             return bare
         layers.restore_contacts(kept)
