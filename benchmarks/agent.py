@@ -103,10 +103,7 @@ def run_house(job: tuple[int, list, str, int, int, str, str | None, dict | None]
         run = run_episode(sim, agent, episode, 0.1)
         compute = [r.compute_ms for r in agent.records]
         row = run.result.to_dict() | {"run": run_name, "house": house_seed, "agent_step_ms": statistics.median(compute),
-                                      "errors": agent.errors, "final_mode": agent.mode.value,
-                                      "modes": dict(Counter(r.mode for r in agent.records)),
-                                      "floors_reached": sorted({r.floor_id for r in agent.records if r.floor_id is not None}),
-                                      "image_px": [width, height]}
+                                      **episode_facts(agent), "image_px": [width, height]}
         rows.append(row)
         if records_dir is not None:
             write_records(agent.records, Path(records_dir) / run_name / f"{episode.episode_id}.jsonl")
@@ -140,6 +137,15 @@ def timing_pass(house_seed: int, episodes: list, presets: list[str], width: int,
 BUDGET_STEPS = 500  # the ObjectNav step budget (AerrConfig.K_max)
 
 
+def episode_facts(agent) -> dict:
+    """What an episode's row says of the agent's run: errors, final mode, steps per mode, floors
+    reached, and the event that ended it in DONE (`done_by`: "reached" for NAVIGATE's STOP)."""
+    done_by = next((t.rsplit("(", 1)[-1].rstrip(")") for r in reversed(agent.records) for t in r.transitions
+                    if t.split(" (")[0].endswith("-> done")), "")
+    return {"errors": agent.errors, "final_mode": agent.mode.value, "modes": dict(Counter(r.mode for r in agent.records)),
+            "floors_reached": sorted({r.floor_id for r in agent.records if r.floor_id is not None}), "done_by": done_by}
+
+
 def failure_cause(row: dict) -> str:
     """Why an episode failed, from its record (final mode, floors reached, STOP called)."""
     if row["success"]:
@@ -151,7 +157,7 @@ def failure_cause(row: dict) -> str:
         return "target on the start floor, but the agent changed floors"
     if at_budget or not row["stop_called"]:
         return f"step budget spent in {row['final_mode']}"
-    if row["final_mode"] == "done" and row["modes"].get("navigate"):
+    if row["final_mode"] == "done" and (row.get("done_by") == "reached" or row["modes"].get("navigate")):
         return "stopped at a target outside the success radius (or a false one)"
     return "gave up: nothing left to explore"
 

@@ -147,9 +147,7 @@ def run_setting(job: tuple[int, list, str, str, int, int, str]) -> list[dict]:
         run = run_episode(sim, agent, episode, 0.1)
         row = run.result.to_dict() | {
             "run": f"{preset}/{setting}", "agent": preset, "setting": setting, "house": house_seed,
-            "errors": agent.errors, "final_mode": agent.mode.value, "modes": dict(Counter(r.mode for r in agent.records)),
-            "floors_reached": sorted({r.floor_id for r in agent.records if r.floor_id is not None}),
-            "image_px": [width, height],
+            **bench.episode_facts(agent), "image_px": [width, height],
         }
         row["cause"] = bench.failure_cause(row)
         rows.append(row)

@@ -1,4 +1,4 @@
-"""benchmarks/agent.py's pieces (not a run): `--overrides` parsing and its config reaching the agent."""
+"""benchmarks/agent.py's pieces (not a run): `--overrides` parsing and its config reaching the agent; failure causes."""
 
 from __future__ import annotations
 
@@ -38,3 +38,30 @@ def test_overrides_reach_every_preset_and_a_wrong_field_is_named(bench) -> None:
     with pytest.raises(SystemExit):  # before any worker starts: the parser's one-line error
         bench.check_overrides(parser, {"motion": {"no_such_field": 1}}, ["aerr", "greedy_value"])
     bench.check_overrides(parser, overrides, ["aerr", "greedy_value"])
+
+
+def _row(**kw) -> dict:
+    base = {"success": False, "steps": 40, "inter_floor": False, "floors_reached": [0], "stop_called": True,
+            "final_mode": "done", "modes": {"spin": 12, "explore": 27, "done": 1}, "done_by": ""}
+    return base | kw
+
+
+def test_a_stop_at_a_false_target_is_told_from_giving_up(bench) -> None:
+    """NAVIGATE can confirm and reach a target within one step: no step is recorded in NAVIGATE, but
+    the transition into DONE says it was a STOP at a target."""
+    assert bench.failure_cause(_row(done_by="reached")) == "stopped at a target outside the success radius (or a false one)"
+    assert bench.failure_cause(_row(done_by="exhausted")) == "gave up: nothing left to explore"
+    assert bench.failure_cause(_row(success=True)) == "success"
+
+
+def test_episode_facts_name_the_event_that_ended_the_episode(bench) -> None:
+    from types import SimpleNamespace
+
+    from aerrnav.agent.records import StepRecord
+
+    records = [StepRecord(0, "spin", [], "TURN_LEFT", 0),
+               StepRecord(1, "done", ["target_confirmed", "reached"], "STOP", 0,
+                          transitions=["inspect -> navigate (target_confirmed)", "navigate -> done (reached)"])]
+    agent = SimpleNamespace(records=records, errors=0, mode=SimpleNamespace(value="done"))
+    facts = bench.episode_facts(agent)
+    assert facts["done_by"] == "reached" and facts["modes"] == {"spin": 1, "done": 1} and facts["floors_reached"] == [0]
