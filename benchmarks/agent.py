@@ -273,7 +273,7 @@ def finished_houses(path: Path, runs: list[str]) -> list[dict]:
         rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     except (OSError, json.JSONDecodeError) as e:
         raise SystemExit(f"{path}: cannot read the per-episode JSONL ({e})") from e
-    episodes = {(r["house"], r["run"]): set() for r in rows}
+    episodes: dict[tuple[int, str], set[str]] = {(r["house"], r["run"]): set() for r in rows}
     for r in rows:
         episodes[(r["house"], r["run"])].add(r["episode_id"])
     done = [h for h in sorted({r["house"] for r in rows})
