@@ -49,6 +49,12 @@ class StairSightingConfig(BaseModel):
                     "counts a sighting needs mean the same at any camera width (None: stride_px at any width).",
     )
     min_cell_points: int = Field(default=3, ge=1, description="Points a cell needs to be a sighting.")
+    min_cell_detections: int = Field(
+        default=2, ge=1,
+        description="Detections (one per mask, so one per frame a flight is seen in) that must have put points in a "
+                    "cell before it is a sighting or a railing cell: addresses a hallucinated stairs or railing box, "
+                    "seen once, sending the agent across its floor to look.",
+    )
     visited_radius_m: float = Field(default=1.5, gt=0, description="Sightings this close to a visited one are done (m).")
     max_visits: int = Field(default=2, ge=0, description="Sightings visited per floor at most (each costs a walk and a look).")
     railing_max_height_m: float = Field(
@@ -71,13 +77,13 @@ class Sighting:
 
 @dataclass
 class StairSightings:
-    """Per floor: (i, j, direction) -> [point count, highest stair point relative to the floor (m)], with
-    (i, j) the grid cell of `cell_m` and direction +1 for points above the floor, −1 below it."""
+    """Per floor: (i, j, direction) -> [point count, highest stair point relative to the floor (m), detections],
+    with (i, j) the grid cell of `cell_m` and direction +1 for points above the floor, −1 below it."""
 
     config: StairSightingConfig = field(default_factory=StairSightingConfig)
     cells: dict[int, dict[tuple[int, int, int], list[float]]] = field(default_factory=dict)
     visited: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
-    railings: dict[int, dict[tuple[int, int], int]] = field(default_factory=dict)  # floor -> (i, j) -> points
+    railings: dict[int, dict[tuple[int, int], list[int]]] = field(default_factory=dict)  # floor -> (i, j) -> [points, detections]
     _last_frame: tuple[Any, ...] | None = field(default=None, repr=False)  # (depth, K, T, points, valid) of the last frame
 
     def _points(self, depth_m: NDArray[np.float32], K: NDArray[np.float64],
@@ -111,8 +117,14 @@ class StairSightings:
         cells, counts = np.unique(np.floor(pts[:, :2] / c.cell_m).astype(np.int64), axis=0, return_counts=True)
         grid = self.railings.setdefault(floor_id, {})
         for (i, j), n in zip(cells.tolist(), counts.tolist(), strict=True):
-            grid[(i, j)] = grid.get((i, j), 0) + n
+            cell = grid.setdefault((i, j), [0, 0])
+            cell[0] += n
+            cell[1] += 1
         return len(pts)
+
+    def _counts(self, n_points: float, n_detections: float) -> bool:
+        """Whether a cell holds enough points from enough detections to count."""
+        return n_points >= self.config.min_cell_points and n_detections >= self.config.min_cell_detections
 
     def railing_xy(self, floor_id: int, avoid_xy_m: list[tuple[float, float]] | None = None,
                    avoid_radius_m: float = 2.5) -> NDArray[np.float64]:
@@ -120,7 +132,7 @@ class StairSightings:
         out those within `avoid_radius_m` of `avoid_xy_m` (a mapped flight's railing)."""
         c = self.config
         grid = self.railings.get(floor_id, {})
-        ij = np.array([k for k, n in grid.items() if n >= c.min_cell_points], float).reshape(-1, 2)
+        ij = np.array([k for k, (n, d) in grid.items() if self._counts(n, d)], float).reshape(-1, 2)
         xy = (ij + 0.5) * c.cell_m
         done = np.array(list(avoid_xy_m or []), float).reshape(-1, 2)
         if len(xy) and len(done):
@@ -153,16 +165,17 @@ class StairSightings:
         grid = self.cells.setdefault(floor_id, {})
         for i, j, direction, n, z in zip(cells_i.tolist(), cells_j.tolist(), directions.tolist(), counts.tolist(),
                                          top.tolist(), strict=True):
-            cell = grid.setdefault((i, j, direction), [0, z])
+            cell = grid.setdefault((i, j, direction), [0, z, 0])
             cell[0] += n
             cell[1] = max(cell[1], z)
+            cell[2] += 1
         return int(rise.size)
 
     def cells_xy(self, floor_id: int) -> NDArray[np.float64]:
         """(N, 2) centres (world xy, m) of a floor's sighting cells with `min_cell_points`, visited or not."""
         c = self.config
         grid = self.cells.get(floor_id, {})
-        ij = np.array([k[:2] for k, (n, _) in grid.items() if n >= c.min_cell_points], float).reshape(-1, 2)
+        ij = np.array([k[:2] for k, (n, _, d) in grid.items() if self._counts(n, d)], float).reshape(-1, 2)
         return (ij + 0.5) * c.cell_m
 
     def mark_visited(self, floor_id: int, xy_m: tuple[float, float]) -> None:
@@ -179,9 +192,9 @@ class StairSightings:
         if not grid:
             return None
         key = np.array(list(grid.keys()), float).reshape(-1, 3)
-        n, top = np.array(list(grid.values()), float).reshape(-1, 2).T
+        n, top, detections = np.array(list(grid.values()), float).reshape(-1, 3).T
         xy = (key[:, :2] + 0.5) * c.cell_m
-        ok = n >= c.min_cell_points
+        ok = (n >= c.min_cell_points) & (detections >= c.min_cell_detections)
         if done.size:
             near = np.hypot(xy[:, None, 0] - done[None, :, 0], xy[:, None, 1] - done[None, :, 1]).min(axis=1)
             ok &= near >= c.visited_radius_m

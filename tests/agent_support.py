@@ -81,8 +81,9 @@ def confirmed_target(agent: AerrAgent, xy, distance_m: float, floor_id: int | No
 
 
 def put_sighting(agent: AerrAgent, floor_id: int, xy: tuple[float, float], direction: int, top_m: float) -> float:
-    """This floor's only stair sighting: a cell at `xy` (10 points, highest `top_m`); returns the cell size."""
+    """This floor's only stair sighting: a cell at `xy` (10 points from 2 detections, highest `top_m`); returns
+    the cell size."""
     sightings = agent.parts.sightings
     cell = sightings.config.cell_m
-    sightings.cells[floor_id] = {(int(xy[0] // cell), int(xy[1] // cell), direction): [10, top_m]}
+    sightings.cells[floor_id] = {(int(xy[0] // cell), int(xy[1] // cell), direction): [10, top_m, 2]}
     return cell

@@ -1,4 +1,5 @@
-"""Stairs the detector saw: the foot of a flight is where its highest stair points are lowest."""
+"""Stairs the detector saw: the foot of a flight is where its highest stair points are lowest; a box seen once
+is no sighting."""
 
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ def _side_face(wall_x_m: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
 def test_the_goal_is_the_foot_of_the_flight() -> None:
     depth, mask = _side_face()
     sightings = StairSightings(StairSightingConfig(stride_px=1))
-    assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=0.0) > 0
+    for _ in range(2):  # two frames
+        assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=0.0) > 0
     goal = sightings.goal(0)
     assert goal is not None and not goal.going_down
     assert goal.xy_m[0] == pytest.approx(2.0, abs=0.25) and goal.xy_m[1] == pytest.approx(-1.0, abs=0.3)
@@ -37,7 +39,8 @@ def test_the_goal_is_the_foot_of_the_flight() -> None:
 def test_the_goal_below_the_floor_is_the_head_of_the_flight() -> None:
     depth, mask = _side_face()
     sightings = StairSightings(StairSightingConfig(stride_px=1))
-    assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=1.3) > 0  # the face is below this floor
+    for _ in range(2):
+        assert sightings.add(mask, depth, K, T_WORLD_CAM, floor_id=0, floor_z_m=1.3) > 0  # the face is below this floor
     goal = sightings.goal(0)
     assert goal is not None and goal.going_down
     assert goal.xy_m[1] == pytest.approx(1.0, abs=0.3)  # the highest treads: the head
@@ -47,7 +50,8 @@ def test_visited_and_avoided_places_are_skipped_and_visits_capped() -> None:
     depth, mask = _side_face()
     config = StairSightingConfig(stride_px=1, max_visits=2)
     sightings = StairSightings(config)
-    sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    for _ in range(2):
+        sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
     first = sightings.goal(0)
     assert first is not None
     assert sightings.goal(0, avoid_xy_m=[first.xy_m]) != first
@@ -57,6 +61,18 @@ def test_visited_and_avoided_places_are_skipped_and_visits_capped() -> None:
     sightings.mark_visited(0, second.xy_m)
     assert sightings.goal(0) is None  # max_visits reached
     assert sightings.goal(1) is None  # another floor saw nothing
+
+
+def test_a_box_seen_once_is_no_sighting_nor_railing() -> None:
+    """A hallucinated stairs or railing box is reported in one frame; a flight in view, in many."""
+    depth, mask = _side_face()
+    sightings = StairSightings(StairSightingConfig(stride_px=1, min_cell_detections=2))
+    sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    assert sightings.goal(0) is None and len(sightings.cells_xy(0)) == 0 and len(sightings.railing_xy(0)) == 0
+    sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    assert sightings.goal(0) is not None and len(sightings.cells_xy(0)) > 0 and len(sightings.railing_xy(0)) > 0
 
 
 def test_points_on_the_floor_or_a_storey_away_do_not_count() -> None:
@@ -79,7 +95,8 @@ def _rail_face(wall_x_m: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
 def test_railing_cells_on_this_floor_are_kept_a_storey_up_not() -> None:
     depth, mask = _rail_face()
     sightings = StairSightings(StairSightingConfig(stride_px=1))
-    assert sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, floor_z_m=0.0) > 0
+    for _ in range(2):
+        assert sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, floor_z_m=0.0) > 0
     xy = sightings.railing_xy(0)
     assert len(xy) >= 4 and np.all(np.abs(xy[:, 0] - 2.0) <= 0.25) and np.all(np.abs(xy[:, 1]) <= 1.25)
     assert sightings.goal(0) is None, "a railing is no stair sighting"
@@ -90,7 +107,8 @@ def test_railing_cells_on_this_floor_are_kept_a_storey_up_not() -> None:
 def test_railing_cells_near_a_known_flight_are_left_out() -> None:
     depth, mask = _rail_face()
     sightings = StairSightings(StairSightingConfig(stride_px=1))
-    sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, 0.0)
+    for _ in range(2):
+        sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, 0.0)
     assert len(sightings.railing_xy(0, avoid_xy_m=[(2.0, 0.0)], avoid_radius_m=2.5)) == 0
     kept = sightings.railing_xy(0, avoid_xy_m=[(2.0, 0.0)], avoid_radius_m=0.5)
     assert 0 < len(kept) < len(sightings.railing_xy(0))
@@ -104,7 +122,7 @@ def test_one_frame_is_back_projected_once_for_stairs_and_railings(monkeypatch) -
     real = module.backproject_depth
     monkeypatch.setattr(module, "backproject_depth", lambda *a: calls.append(1) or real(*a))
     depth, mask = _rail_face()
-    sightings = StairSightings(StairSightingConfig(stride_px=1))
+    sightings = StairSightings(StairSightingConfig(stride_px=1, min_cell_detections=1))
     sightings.add(mask, depth, K, T_WORLD_CAM, 0, 0.0)
     sightings.add_railing(mask, depth, K, T_WORLD_CAM, 0, 0.0)
     assert len(calls) == 1
