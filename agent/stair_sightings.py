@@ -128,7 +128,7 @@ class StairSightings:
 
     def railing_xy(self, floor_id: int, avoid_xy_m: list[tuple[float, float]] | None = None,
                    avoid_radius_m: float = 2.5) -> NDArray[np.float64]:
-        """(N, 2) centres (world xy, m) of the railing cells of a floor with `min_cell_points`, leaving
+        """(N, 2) centres (world xy, m) of the railing cells of a floor that count (`_counts`), leaving
         out those within `avoid_radius_m` of `avoid_xy_m` (a mapped flight's railing)."""
         c = self.config
         grid = self.railings.get(floor_id, {})
@@ -172,7 +172,7 @@ class StairSightings:
         return int(rise.size)
 
     def cells_xy(self, floor_id: int) -> NDArray[np.float64]:
-        """(N, 2) centres (world xy, m) of a floor's sighting cells with `min_cell_points`, visited or not."""
+        """(N, 2) centres (world xy, m) of a floor's sighting cells that count (`_counts`), visited or not."""
         c = self.config
         grid = self.cells.get(floor_id, {})
         ij = np.array([k[:2] for k, (n, _, d) in grid.items() if self._counts(n, d)], float).reshape(-1, 2)
