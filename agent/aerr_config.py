@@ -87,6 +87,20 @@ class MotionConfig(_Section):
         description="Radius of the disc later paths avoid around a refused passage (m); they still go through it "
                     "when it is the only way.",
     )
+    straighten_paths_m: float | None = Field(
+        default=5.0, gt=0,
+        description="Beyond the paper. The first this many metres of each planned path are pulled straight over the "
+                    "traversable cells (None: the grid path as planned). Addresses a turn undone by the next step: "
+                    "re-plans from neighbouring cells put the grid path's diagonal steps in different places, and "
+                    "the follower aiming 0.6 m ahead turned toward each.",
+    )
+    known_path_max_ratio: float | None = Field(
+        default=1.5, ge=1,
+        description="Beyond the paper. A path through unknown cells gives way to one over the mapped free cells "
+                    "at most this many times as long (None: paths through the unknown always). Addresses long "
+                    "walks back to a mapped place (a staircase, a keypoint) planned across unexplored rooms "
+                    "whose walls, once seen, force a re-plan after re-plan.",
+    )
     contact_max_detour_m: float | None = Field(
         default=4.0, gt=0,
         description="Beyond the paper. A path longer by more than this (m) than with the bump contacts forgotten "
