@@ -246,6 +246,12 @@ class StairVisitConfig(_Section):
                     "re-estimates the flight, and a few cm can move a goal snapped to the map behind a wall.",
     )
     near_m: float = Field(default=1.0, gt=0, description="Within this of a staircase's entry (m) the agent is near it.")
+    vanished_fails: bool = Field(
+        default=True,
+        description="Beyond the paper. A staircase the map drops while the agent walks to it fails where it was (it "
+                    "is not walked to again if found there again). Addresses a loop between a flight that furniture "
+                    "(a seat, a backrest, a counter) makes from one view only and the search for stairs elsewhere.",
+    )
     near_max_steps: int = Field(
         default=6, ge=1,
         description="Steps near an entry without reaching it (an entry mapped against a wall) before CLIMB takes "

@@ -352,6 +352,29 @@ def test_a_stair_visit_keeps_its_goal_while_the_mapped_entry_jitters(world) -> N
     assert not np.allclose(reminisce.approach.entry_goal(ctx, queued, moved), goal)
 
 
+@pytest.mark.parametrize("vanished_fails", [False, True])
+def test_a_staircase_the_map_drops_on_the_way_fails_there(world, vanished_fails) -> None:
+    """`StairVisitConfig.vanished_fails`: walking to a mapped staircase, the map drops it (a flight made
+    of furniture from one view). On, it counts as failed where it was queued, and when the map finds it
+    there again it is not among the stairs to try; off, it is tried again."""
+    from aerrnav.agent.stair_approach import StairApproach, VisitClock
+
+    agent, obs = warmed_agent(world)
+    ctx = context(agent, obs)
+    stair = stair_at(ctx.xy + np.array([2.0, 0.0]), ctx.floor_id, None)
+    config = agent.config.stair_visit.model_copy(update={"vanished_fails": vanished_fails})
+    search = agent.parts.modes[Mode.REMINISCE].stairs
+    approach = StairApproach(config, agent.parts.motion, search)
+    agent.parts.mapper.stairs = [stair]
+    queued = (float(stair.center_xy_m[0]), float(stair.center_xy_m[1]))
+    assert approach.step(ctx, queued, VisitClock()).action is not None
+    agent.parts.mapper.stairs = []
+    outcome = approach.step(ctx, queued, VisitClock())
+    assert outcome.action is None and outcome.reached is None
+    agent.parts.mapper.stairs = [stair]
+    assert (search.stairs_to_try(ctx) == []) is vanished_fails
+
+
 def test_slow_thinking_offers_only_frontiers_near_enough(world, monkeypatch) -> None:
     from aerrnav.agent import slow_thinking
     from aerrnav.agent.doorframes import ImageRegion
