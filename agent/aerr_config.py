@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from typing import Literal
 
-from aerrnav.agent.climb_config import ClimbConfig
 from aerrnav.agent.doorframes import MapDoorView
 from aerrnav.agent.stair_sightings import StairSightingConfig
 from aerrnav.agent.targets import TargetConfig
@@ -86,20 +85,6 @@ class MotionConfig(_Section):
         default=0.15, gt=0,
         description="Radius of the disc later paths avoid around a refused passage (m); they still go through it "
                     "when it is the only way.",
-    )
-    straighten_paths_m: float | None = Field(
-        default=5.0, gt=0,
-        description="Beyond the paper. The first this many metres of each planned path are pulled straight over the "
-                    "traversable cells (None: the grid path as planned). Addresses a turn undone by the next step: "
-                    "re-plans from neighbouring cells put the grid path's diagonal steps in different places, and "
-                    "the follower aiming 0.6 m ahead turned toward each.",
-    )
-    known_path_max_ratio: float | None = Field(
-        default=1.5, ge=1,
-        description="Beyond the paper. A path through unknown cells gives way to one over the mapped free cells "
-                    "at most this many times as long (None: paths through the unknown always). Addresses long "
-                    "walks back to a mapped place (a staircase, a keypoint) planned across unexplored rooms "
-                    "whose walls, once seen, force a re-plan after re-plan.",
     )
     contact_max_detour_m: float | None = Field(
         default=4.0, gt=0,
@@ -246,17 +231,56 @@ class StairVisitConfig(_Section):
                     "re-estimates the flight, and a few cm can move a goal snapped to the map behind a wall.",
     )
     near_m: float = Field(default=1.0, gt=0, description="Within this of a staircase's entry (m) the agent is near it.")
-    vanished_fails: bool = Field(
-        default=True,
-        description="Beyond the paper. A staircase the map drops while the agent walks to it fails where it was (it "
-                    "is not walked to again if found there again). Addresses a loop between a flight that furniture "
-                    "(a seat, a backrest, a counter) makes from one view only and the search for stairs elsewhere.",
-    )
     near_max_steps: int = Field(
         default=6, ge=1,
         description="Steps near an entry without reaching it (an entry mapped against a wall) before CLIMB takes "
                     "over and aligns with the tread line.",
     )
+
+
+class ClimbConfig(_Section):
+    """CLIMB: follow the flight's tread line to the next floor."""
+
+    max_steps: int = Field(
+        default=70, ge=1,
+        description="Steps on a staircase without reaching a new height before the climb counts as failed.",
+    )
+    max_total_steps: int = Field(default=150, ge=1, description="Steps on a staircase before the climb counts as failed.")
+    walk_to_foot: bool = Field(
+        default=True,
+        description="Beyond the paper. On the floor it leaves and over foot_reach_m from the line's entry, the agent "
+                    "walks there by a path off the flight first. Addresses a climb begun beside a flight (its "
+                    "entry moved as the map refined it), heading for the next tread into the flight's side.",
+    )
+    foot_reach_m: float = Field(default=0.35, gt=0, description="The entry counts as reached this close (m).")
+    follow_refined_flight: bool = Field(
+        default=True,
+        description="Beyond the paper. The flight climbed is, each step, the mapped staircase of the floor left with "
+                    "a tread nearest the agent's feet (3D, within refined_flight_reach_m), before the one with its "
+                    "centre within 1.5 m of the first's. Addresses an L or U flight mapped part by part as the "
+                    "agent climbs: a stale partial line, extrapolated into the landing's wall.",
+    )
+    refined_flight_reach_m: float = Field(default=1.0, gt=0, description="See follow_refined_flight (m).")
+    level_max_steps: int = Field(
+        default=6, ge=0,
+        description="Steps on the new floor's level spent walking toward the line's end before the climb counts "
+                    "as done anyway: an end extrapolated past the last tread seen can lie in a wall.",
+    )
+    overshoot_m: float = Field(default=1.0, ge=0, description="Walk this far past the last tread onto the new floor (m).")
+    run_direction_treads: int = Field(
+        default=4, ge=1,
+        description="Beyond the paper. Past the last tread mapped, the climb goes on in the direction of this many "
+                    "treads back (not across a landing); 1: the last two treads' direction. Addresses a climb pressed "
+                    "into a side wall: a top tread seen in part has its centre off the flight's axis, and the last "
+                    "two centres then point sideways.",
+    )
+    landing_scan: bool = Field(
+        default=True,
+        description="Beyond the paper. Blocked on the flight with no mapped tread beyond the agent's height, it turns "
+                    "in place (once per height) until the map shows one: addresses L and U staircases, whose next "
+                    "flight, beside or behind the landing, is out of view while the agent faces the first's way.",
+    )
+    landing_scan_turns: int = Field(default=12, ge=1, description="Turns of a landing scan at most (12 × 30°: a full turn).")
 
 
 class InspectConfig(_Section):

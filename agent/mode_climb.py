@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from aerrnav.agent.climb_config import ClimbConfig
+from aerrnav.agent.aerr_config import ClimbConfig
 from aerrnav.agent.floor_ledger import FloorLedger
 from aerrnav.agent.handoff import Handoff
 from aerrnav.agent.modes import Act, Event, act, emit
@@ -20,7 +20,6 @@ from aerrnav.agent.step_context import StepContext
 from aerrnav.datasets.env import Action
 from aerrnav.mapping3d.mapper import Mapper
 from aerrnav.mapping3d.stairs import StairDetection
-from aerrnav.planning.follower import point_at_arclength, project_on_path
 from numpy.typing import NDArray
 
 AIM_OFFSETS_M = (0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45)  # sideways aim shifts, one more per blocked step
@@ -176,26 +175,6 @@ class ClimbMode:
             s.at_foot = True
         return move.action
 
-    def _pursuit(self, ctx: StepContext, line: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """`ClimbConfig.lookahead_m`: (the line's point nearest the agent, the point `lookahead_m` further
-        along it), or None with look-ahead off or the line's end within it."""
-        c = self.config
-        if c.lookahead_m <= 0 or len(line) < 2:
-            return None
-        s_m = project_on_path(line, np.asarray(ctx.xy, float))
-        if s_m + c.lookahead_m > float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum()):
-            return None
-        return point_at_arclength(line, s_m), point_at_arclength(line, s_m + c.lookahead_m)
-
-    def _keeps_heading(self, ctx: StepContext, pursuit: tuple[NDArray[np.float64], NDArray[np.float64]]) -> bool:
-        """`ClimbConfig.keep_heading_deg`: the heading within that of the line's direction and the agent
-        within `keep_offset_m` of the line."""
-        c, (here, ahead) = self.config, pursuit
-        if c.keep_heading_deg <= 0 or math.dist(ctx.xy, here) > c.keep_offset_m:
-            return False
-        off = math.atan2(ahead[1] - here[1], ahead[0] - here[0]) - ctx.yaw
-        return abs((off + math.pi) % (2 * math.pi) - math.pi) <= math.radians(c.keep_heading_deg) + 1e-9
-
     def step(self, ctx: StepContext) -> Act:
         s, c = self.state, self.config
         assert s.stair is not None
@@ -233,14 +212,7 @@ class ClimbMode:
             s.scan_turns_left = 0
         if (foot := self._walk_to_foot(ctx, line)) is not None:
             return act(foot)
-        offset_m = AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)]
-        pursuit = None if arrived else self._pursuit(ctx, line)
-        if pursuit is not None and not ctx.observation.collided and self._keeps_heading(ctx, pursuit):
-            return act(Action.MOVE_FORWARD)
-        aim = aim_point(line, ctx.xy, arrived, offset_m)
-        if pursuit is not None:
-            along = (pursuit[1] - pursuit[0]) / max(float(np.linalg.norm(pursuit[1] - pursuit[0])), 1e-9)
-            aim = pursuit[1] + offset_m * np.array([-along[1], along[0]])
+        aim = aim_point(line, ctx.xy, arrived, AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)])
         bearing = ctx.bearing_rad(aim)
         if abs(bearing) > 0.5 * math.radians(self.turn_deg):
             return act(Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT)

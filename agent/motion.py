@@ -19,7 +19,6 @@ from aerrnav.agent.step_context import StepContext
 from aerrnav.datasets.env import Action, AgentBody
 from aerrnav.mapping3d.layers import FloorLayers
 from aerrnav.planning.follower import WaypointFollower
-from aerrnav.planning.path_shortcuts import shortcut_path
 from aerrnav.planning.paths import free_run_m, path_length_m, shortest_path, traversable_mask
 from aerrnav.planning.recovery import is_stuck
 from numpy.typing import NDArray
@@ -180,27 +179,8 @@ class Motion:
             path = shortest_path(traversable, layers.frame, ctx.xy, goal_xy, snap_m=snap)
         if path is not None and layers.contact_counts and self.config.contact_max_detour_m is not None:
             path = self._unless_contact_detour(ctx, layers, path, goal_xy, allow_unknown, stairs)
-        if path is not None and allow_unknown and self.config.known_path_max_ratio is not None:
-            path = self._known_way(ctx, layers, path, goal_xy, stairs)
-        if path is not None and self.config.straighten_paths_m is not None:
-            path = shortcut_path(path, unpinched, layers.frame, self.config.straighten_paths_m)
         self._keep(ctx, path, goal_xy, allow_unknown)
         return path
-
-    def _known_way(self, ctx: StepContext, layers: FloorLayers, path: NDArray[np.float64],
-                   goal_xy: NDArray[np.float64], stairs: bool) -> NDArray[np.float64]:
-        """`known_path_max_ratio`: `path`, or when it crosses unknown cells, the path over mapped free
-        cells if it is at most that many times as long."""
-        ratio = self.config.known_path_max_ratio
-        assert ratio is not None
-        i, j, inside = layers.frame.ij_from_xy(path)
-        if not inside.all() or layers.explored[i, j].all():
-            return path
-        known = self._without_pinches(ctx, layers, traversable_mask(layers, allow_unknown=False, stairs=stairs))
-        mapped = shortest_path(known, layers.frame, ctx.xy, goal_xy, snap_m=self.config.snap_m)
-        if mapped is None or path_length_m(mapped) > ratio * path_length_m(path):
-            return path
-        return mapped
 
     def _unless_contact_detour(self, ctx: StepContext, layers: FloorLayers, path: NDArray[np.float64],
                                goal_xy: NDArray[np.float64], allow_unknown: bool, stairs: bool) -> NDArray[np.float64]:

@@ -64,8 +64,6 @@ class StairApproach:
         c = self.config
         stair = self.stairs.stair_at(ctx.floor_id, queued_xy)
         if stair is None:
-            if c.vanished_fails:
-                self.stairs.ledger.failed_stairs.append(queued_xy)
             return StairStep()
         entry = self.entry_goal(ctx, queued_xy, stair)
         near = math.dist(ctx.xy, entry) <= c.near_m

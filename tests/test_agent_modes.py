@@ -352,29 +352,6 @@ def test_a_stair_visit_keeps_its_goal_while_the_mapped_entry_jitters(world) -> N
     assert not np.allclose(reminisce.approach.entry_goal(ctx, queued, moved), goal)
 
 
-@pytest.mark.parametrize("vanished_fails", [False, True])
-def test_a_staircase_the_map_drops_on_the_way_fails_there(world, vanished_fails) -> None:
-    """`StairVisitConfig.vanished_fails`: walking to a mapped staircase, the map drops it (a flight made
-    of furniture from one view). On, it counts as failed where it was queued, and when the map finds it
-    there again it is not among the stairs to try; off, it is tried again."""
-    from aerrnav.agent.stair_approach import StairApproach, VisitClock
-
-    agent, obs = warmed_agent(world)
-    ctx = context(agent, obs)
-    stair = stair_at(ctx.xy + np.array([2.0, 0.0]), ctx.floor_id, None)
-    config = agent.config.stair_visit.model_copy(update={"vanished_fails": vanished_fails})
-    search = agent.parts.modes[Mode.REMINISCE].stairs
-    approach = StairApproach(config, agent.parts.motion, search)
-    agent.parts.mapper.stairs = [stair]
-    queued = (float(stair.center_xy_m[0]), float(stair.center_xy_m[1]))
-    assert approach.step(ctx, queued, VisitClock()).action is not None
-    agent.parts.mapper.stairs = []
-    outcome = approach.step(ctx, queued, VisitClock())
-    assert outcome.action is None and outcome.reached is None
-    agent.parts.mapper.stairs = [stair]
-    assert (search.stairs_to_try(ctx) == []) is vanished_fails
-
-
 def test_slow_thinking_offers_only_frontiers_near_enough(world, monkeypatch) -> None:
     from aerrnav.agent import slow_thinking
     from aerrnav.agent.doorframes import ImageRegion
@@ -488,38 +465,6 @@ def test_a_climb_never_aims_back_at_a_tread_it_has_passed(world) -> None:
     climb = _climb_from(agent, ctx, stair, ctx.floor_id, steps=5)
     climb.state.at_foot = True  # on the flight already (`walk_to_foot` is done)
     assert climb.step(dataclasses.replace(ctx, yaw=math.atan2(0.4, 0.5))) == act(Action.MOVE_FORWARD)
-
-
-@pytest.mark.parametrize("keep", [False, True])
-def test_a_climb_between_two_headings_keeps_one_for_steps(world, keep) -> None:
-    """`ClimbConfig.keep_heading_deg` and `lookahead_m`: a straight 4 m flight 14° and 16° off the nearest
-    30°-spaced headings, walked with the discrete actions (0.25 m steps). Kept, the agent takes several
-    steps a turn and stays within the drift allowed; turning toward each tread costs a turn a step."""
-    agent, obs = warmed_agent(world)
-    ctx = context(agent, obs)
-    x0, y0 = float(ctx.xy[0]), float(ctx.xy[1])
-    box = stair_at(ctx.xy, ctx.floor_id, None)
-    treads = np.array([[x0 + 0.3 * (k + 1), y0, 0.17 * (k + 1)] for k in range(13)])
-    stair = StairDetection(ctx.floor_id, None, box.footprint_xy_m, box.cells_ij, (x0, y0, 0.0), None,
-                           0.0, 0.0, 0.17, 0.3, 13, (0.17, 2.2), 0.9, treads)
-    update = {} if keep else {"keep_heading_deg": 0.0, "lookahead_m": 0.0}
-    agent.parts.modes[Mode.CLIMB].config = agent.config.climb.model_copy(update=update)
-    climb = _climb_from(agent, ctx, stair, ctx.floor_id, steps=1)
-    climb.state.at_foot = True
-    xy, yaw, turns, forwards, drift = np.array([x0, y0]), math.radians(14.0), 0, 0, 0.0
-    while xy[0] < x0 + 3.5 and turns + forwards < 60:
-        action = climb.step(dataclasses.replace(ctx, xy=xy.copy(), yaw=yaw)).action
-        if action == Action.MOVE_FORWARD:
-            xy, forwards = xy + 0.25 * np.array([math.cos(yaw), math.sin(yaw)]), forwards + 1
-            drift = max(drift, abs(float(xy[1]) - y0))
-        else:
-            assert action in (Action.TURN_LEFT, Action.TURN_RIGHT)
-            yaw, turns = yaw + math.radians(30.0 if action == Action.TURN_LEFT else -30.0), turns + 1
-    assert xy[0] >= x0 + 3.5, "the top reached"
-    if keep:
-        assert turns * 3 <= forwards and drift <= agent.config.climb.keep_offset_m + 0.07
-    else:
-        assert turns >= forwards - 2
 
 
 def test_a_climb_past_the_mapped_end_walks_on(world) -> None:
