@@ -84,13 +84,17 @@ class FloorRegistry:
         self.floors: list[FloorLevel] = []
 
     def update(self, levels: list[tuple[float, float]]) -> list[FloorLevel]:
-        """Match levels to known floors (refining their heights); returns the floors that are new."""
+        """Match levels to known floors (refining their heights); returns the floors that are new. A
+        level within `min_separation_m` of a known floor but not that floor is none: a bed or a table
+        top seen before the floor around it (a floor seeded at the agent's feet has no area yet)."""
         new: list[FloorLevel] = []
         for z, area in levels:
             known = [f for f in self.floors if abs(f.z_m - z) <= self.config.same_floor_m]
             if known:
                 floor = min(known, key=lambda f: abs(f.z_m - z))
                 floor.z_m, floor.area_m2 = z, area
+            elif any(abs(f.z_m - z) < self.config.min_separation_m for f in self.floors):
+                continue
             else:
                 floor = FloorLevel(len(self.floors), z, area)
                 self.floors.append(floor)

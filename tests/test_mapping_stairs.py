@@ -211,3 +211,13 @@ def test_a_landing_split_in_two_between_its_flights_is_one_staircase(kind: str) 
 def _both_entries_right(stair, truth, tolerance_m: float = 0.3) -> bool:
     ends = ((stair.bottom_entry_xyz_m, truth.bottom_entry_xyz), (stair.top_entry_xyz_m, truth.top_entry_xyz))
     return all(seen is not None and np.linalg.norm(np.subtract(seen, true)) < tolerance_m for seen, true in ends)
+
+
+def test_a_bed_top_seen_before_the_floor_around_it_is_no_floor() -> None:
+    """The floor is seeded at the agent's feet with no area; the first frames' surface histogram
+    holds only a 2.6 m² bed top 0.52 m up. That is no new floor; a level a storey up is."""
+    registry = FloorRegistry(FloorConfig())
+    registry.update([(0.0, 0.0)])
+    assert registry.update([(0.52, 2.6)]) == []
+    assert [f.z_m for f in registry.update([(0.01, 40.0), (STOREY_M, 30.0)])] == [STOREY_M]
+    assert sorted(f.z_m for f in registry.floors) == pytest.approx([0.01, STOREY_M])
