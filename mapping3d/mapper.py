@@ -136,9 +136,10 @@ class Mapper:
         points, valid = backproject_depth(frame.depth_m, np.asarray(K, float), T, stride, c.max_depth_m)
         up = up_facing_mask(points, valid, float(T[2, 3]), c.max_slope_deg)
         touched = self.surfaces.add(points[up])
-        new_floors = self._update_floors()
+        seeded: list[FloorLevel] = []  # the feet's floor first: a bed top seen before the floor around it is no floor
         if not self.floor_registry.floors and c.camera_height_m is not None:
-            new_floors = self._seed_floor(float(T[2, 3]) - c.camera_height_m)
+            seeded = self._seed_floor(float(T[2, 3]) - c.camera_height_m)
+        new_floors = seeded + self._update_floors()
         self.floor_id = self._floor_of_camera(T)
         clock.lap("floors")
         observed = points[valid]
