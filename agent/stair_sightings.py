@@ -122,9 +122,9 @@ class StairSightings:
             cell[1] += 1
         return len(pts)
 
-    def _counts(self, n_points: float, n_detections: float) -> bool:
-        """Whether a cell holds enough points from enough detections to count."""
-        return n_points >= self.config.min_cell_points and n_detections >= self.config.min_cell_detections
+    def _counts(self, n_points: Any, n_detections: Any) -> Any:
+        """Whether a cell (or, elementwise, arrays of cells) holds enough points from enough detections to count."""
+        return (n_points >= self.config.min_cell_points) & (n_detections >= self.config.min_cell_detections)
 
     def railing_xy(self, floor_id: int, avoid_xy_m: list[tuple[float, float]] | None = None,
                    avoid_radius_m: float = 2.5) -> NDArray[np.float64]:
@@ -194,7 +194,7 @@ class StairSightings:
         key = np.array(list(grid.keys()), float).reshape(-1, 3)
         n, top, detections = np.array(list(grid.values()), float).reshape(-1, 3).T
         xy = (key[:, :2] + 0.5) * c.cell_m
-        ok = (n >= c.min_cell_points) & (detections >= c.min_cell_detections)
+        ok = self._counts(n, detections)
         if done.size:
             near = np.hypot(xy[:, None, 0] - done[None, :, 0], xy[:, None, 1] - done[None, :, 1]).min(axis=1)
             ok &= near >= c.visited_radius_m
