@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 from aerrnav.mapping3d.floors import FloorLevel
 from aerrnav.mapping3d.surfaces import SurfaceGrid
-from aerrnav.mapping3d.tread_runs import straightened_centroids
+from aerrnav.mapping3d.tread_runs import straightened_centroids, without_minor_levels
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import sparse
@@ -47,6 +47,13 @@ class StairConfig(BaseModel):
                     "chain like regions one riser apart: addresses an L or U landing split in two by cells not seen "
                     "(under the camera, behind the newel), each part joined to its own flight, so the next flight "
                     "was never part of the staircase.",
+    )
+    drop_minor_levels: bool = Field(
+        default=True,
+        description="Of two levels closer than the lowest rise, the one of fewer cells is no tread "
+                    "(`tread_runs.without_minor_levels`). Addresses a few cells between two treads (a nosing seen "
+                    "at a grazing angle, two treads' heights mixed in one cell) breaking the regular rise: the "
+                    "flight under the agent's feet then vanished from the map.",
     )
     straight_runs: bool = Field(
         default=True,
@@ -257,6 +264,10 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     if len(treads) < config.min_treads:
         return None
     z = np.array([heights_m[t].mean() for t in treads])
+    if config.drop_minor_levels:
+        treads, z = without_minor_levels(treads, z, config.rise_range_m[0])
+        if len(treads) < config.min_treads:
+            return None
     # Risers: one median rise in range; a tread not seen (partial views) shows as a double rise.
     steps = np.diff(z)
     r_lo, r_hi = config.rise_range_m

@@ -37,3 +37,17 @@ def straightened_centroids(centroids_xy_m: NDArray[np.float64], tread_cells_xy_m
         for k in run:
             out[k] = float(np.mean(tread_cells_xy_m[k] @ along)) * along + middle * across
     return out
+
+
+def without_minor_levels(treads: list[NDArray[np.int64]], tread_z_m: NDArray[np.float64],
+                         min_rise_m: float) -> tuple[list[NDArray[np.int64]], NDArray[np.float64]]:
+    """Tread levels (cell index arrays, lowest first) and their heights (m), with each pair of levels
+    closer than `min_rise_m` resolved by leaving out the one of fewer cells: a few cells between two
+    treads (a nosing seen at a grazing angle, heights of two treads mixed in one cell) are no tread."""
+    kept, z = list(treads), np.asarray(tread_z_m, float)
+    while len(kept) >= 2 and (close := np.flatnonzero(np.diff(z) < min_rise_m)).size:
+        k = int(close[0])
+        drop = k if len(kept[k]) < len(kept[k + 1]) else k + 1
+        del kept[drop]
+        z = np.delete(z, drop)
+    return kept, z

@@ -249,3 +249,20 @@ def test_treads_seen_in_part_keep_the_entries_on_the_flight() -> None:
     assert np.abs(off_axis_m).max() < 0.1
     raw = detect_stairs(surfaces, registry.floors, StairConfig(straight_runs=False))
     assert len(raw) == 1 and not _both_entries_right(raw[0], truth, 0.2)
+
+
+def test_a_few_cells_between_two_treads_do_not_break_the_flight() -> None:
+    """A 0.3 m × 0.2 m patch 7 cm above the fourth tread, at its edge (a nosing seen at a grazing angle):
+    `drop_minor_levels` leaves the patch's level out and the flight is found; without it the rises are
+    irregular and nothing is."""
+    scene = staircase_scene("straight", riser_m=0.18, tread_m=0.28)
+    truth = scene.stairs[0]
+    points = visible_up_facing_points(scene)
+    level = np.round(points[:, 2] / truth.riser_m).astype(int)
+    corner = points[level == 4][:, :2].min(axis=0)
+    in_patch = ((level == 4) & (points[:, 0] < corner[0] + 0.3) & (points[:, 1] < corner[1] + 0.2))
+    points[in_patch, 2] += 0.07
+    surfaces, registry = _map_points(points)
+    found = detect_stairs(surfaces, registry.floors, StairConfig())
+    assert len(found) == 1 and _both_entries_right(found[0], truth)
+    assert detect_stairs(surfaces, registry.floors, StairConfig(drop_minor_levels=False)) == []
