@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 from aerrnav.mapping3d.floors import FloorLevel
 from aerrnav.mapping3d.surfaces import SurfaceGrid
-from aerrnav.mapping3d.tread_runs import straightened_centroids, without_minor_levels
+from aerrnav.mapping3d.tread_levels import without_minor_levels
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import sparse
@@ -51,16 +51,9 @@ class StairConfig(BaseModel):
     drop_minor_levels: bool = Field(
         default=True,
         description="Of two levels closer than the lowest rise, the one of fewer cells is no tread "
-                    "(`tread_runs.without_minor_levels`). Addresses a few cells between two treads (a nosing seen "
+                    "(`tread_levels.without_minor_levels`). Addresses a few cells between two treads (a nosing seen "
                     "at a grazing angle, two treads' heights mixed in one cell) breaking the regular rise: the "
                     "flight under the agent's feet then vanished from the map.",
-    )
-    straight_runs: bool = Field(
-        default=True,
-        description="Tread centres are put on their run's axis (the gradient of the run's heights) and across it in "
-                    "the middle of the run's cells (`tread_runs`). Addresses treads seen in part, at the edge of the "
-                    "view: their centroids lie off the axis, and entries extrapolated from them land beside the "
-                    "flight, in a wall.",
     )
     min_treads: int = Field(default=3, ge=2, description="Distinct treads (landings included) a staircase needs.")
     min_width_m: float = Field(default=0.6, gt=0, description="Median tread width a staircase needs (m).")
@@ -303,9 +296,6 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
     if long_moves.sum() > config.max_landings or moves.max() > config.max_landing_move_m or long_moves.all():
         return None
     run = float(np.median(moves[~long_moves]))
-    if config.straight_runs:
-        centroids = straightened_centroids(centroids, [xy[t] for t in treads], np.array([heights_m[t].mean() for t in treads]),
-                                           long_moves)
     widths = []
     for k, t in enumerate(treads):
         direction = centroids[min(k + 1, len(treads) - 1)] - centroids[max(k - 1, 0)]

@@ -223,34 +223,6 @@ def test_a_bed_top_seen_before_the_floor_around_it_is_no_floor() -> None:
     assert sorted(f.z_m for f in registry.floors) == pytest.approx([0.01, STOREY_M])
 
 
-def _seen_in_part(points: np.ndarray, truth, top_treads: int, kept_width_m: float) -> np.ndarray:
-    """The points with the top `top_treads` treads of a straight flight cut to a `kept_width_m` strip along
-    one side (the rest out of view), as from beside the flight's head."""
-    bottom, top = np.asarray(truth.bottom_entry_xyz[:2]), np.asarray(truth.top_entry_xyz[:2])
-    axis = (top - bottom) / np.linalg.norm(top - bottom)
-    across = (points[:, :2] - bottom) @ np.array([-axis[1], axis[0]])
-    z = points[:, 2]
-    top_band = (z > STOREY_M - (top_treads + 0.5) * truth.riser_m) & (z < STOREY_M - 0.05)
-    return points[~top_band | (across > 0.5 * truth.width_m - kept_width_m)]
-
-
-def test_treads_seen_in_part_keep_the_entries_on_the_flight() -> None:
-    """The top three treads seen only on a 0.35 m strip at one side: their centroids lie off the axis.
-    With `straight_runs` the treads are put back on it and both entries stay on the flight; without,
-    an axis through the centroids puts an entry beside it."""
-    scene = staircase_scene("straight", riser_m=0.18, tread_m=0.28)
-    truth = scene.stairs[0]
-    surfaces, registry = _map_points(_seen_in_part(visible_up_facing_points(scene), truth, 3, 0.35))
-    straight = detect_stairs(surfaces, registry.floors, StairConfig())
-    assert len(straight) == 1 and _both_entries_right(straight[0], truth, 0.2)
-    axis_xy = np.subtract(truth.top_entry_xyz[:2], truth.bottom_entry_xyz[:2])
-    normal = np.array([-axis_xy[1], axis_xy[0]]) / np.linalg.norm(axis_xy)
-    off_axis_m = (straight[0].treads_xyz_m[:, :2] - np.asarray(truth.bottom_entry_xyz[:2])) @ normal
-    assert np.abs(off_axis_m).max() < 0.1
-    raw = detect_stairs(surfaces, registry.floors, StairConfig(straight_runs=False))
-    assert len(raw) == 1 and not _both_entries_right(raw[0], truth, 0.2)
-
-
 def test_a_few_cells_between_two_treads_do_not_break_the_flight() -> None:
     """A 0.3 m × 0.2 m patch 7 cm above the fourth tread, at its edge (a nosing seen at a grazing angle):
     `drop_minor_levels` leaves the patch's level out and the flight is found; without it the rises are
