@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from aerrnav.agent.aerr_config import ClimbConfig
+from aerrnav.agent.climb_config import ClimbConfig
 from aerrnav.agent.floor_ledger import FloorLedger
 from aerrnav.agent.handoff import Handoff
 from aerrnav.agent.modes import Act, Event, act, emit
