@@ -201,22 +201,6 @@ class ReminisceConfig(_Section):
         default=1.0, gt=0, description="Unknown cells this close to a stair sighting start its stairwell (m)."
     )
     sighting_frontier_visits: int = Field(default=3, ge=0, description="Frontiers beside stair sightings visited per floor.")
-    new_sightings: bool = Field(
-        default=True,
-        description="Beyond the paper. Stage 2 visits a stair sighting made after its plan was built, before the "
-                    "places beside the sightings (StairSightingConfig.max_visits a floor at most): addresses a flight's "
-                    "foot glimpsed during the search, never walked to.",
-    )
-    foot_guesses: bool = Field(
-        default=True,
-        description="Beyond the paper. Stage 2 with stair sightings but no mapped flight, none of whose stair points "
-                    "lies below foot_guess_min_rise_m, walks to where the flight's foot should be (agent/stair_foot.py) "
-                    "and looks around: addresses L and U flights sighted by their landing, whose first run lies in a "
-                    "pocket that the look from the sighting does not see.",
-    )
-    foot_guess_min_rise_m: float = Field(
-        default=0.5, gt=0, description="A sighting with a stair point this low or lower shows its foot already (m).")
-    foot_guess_visits: int = Field(default=2, ge=0, description="Guessed feet visited per floor.")
     reopen_exhausted_floor: bool = Field(
         default=True,
         description="Beyond the paper. A floor with nothing left to visit has its dropped frontiers and failed "

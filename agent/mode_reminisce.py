@@ -44,7 +44,6 @@ class ReminisceState:
     look_turns_left: int = 0
     tilted: list[Action] = field(default_factory=list)  # a tilted look at a flight's head, finished first
     sighting_frontiers: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> visited
-    foot_guesses: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> visited
 
 
 class ReminisceMode:
@@ -76,7 +75,6 @@ class ReminisceMode:
         if not s.started:
             self._start(ctx)
         self._prefer_found_stairs(ctx)
-        self._add_sighting_or_foot(ctx)
         self._add_sighting_frontier(ctx)
         while s.queue:
             ctx.visit, ctx.frontier_xy = s.queue[0].kind.value, s.queue[0].xy
@@ -106,41 +104,15 @@ class ReminisceMode:
             s.clock.reset()
             s.look_turns_left = 0
 
-    def _stage2_search_due(self, ctx: StepContext) -> bool:
-        """Stage 2 is past its stair sighting (the queue's head a stair keypoint, or nothing left) with no
-        flight to climb: the time for the places beside the sightings."""
-        head = self.state.queue[0].kind if self.state.queue else None
-        return (ctx.floor_id is not None and head in (None, VisitKind.STAIR_KEYPOINT)
-                and not self.stairs.stairs_to_try(ctx, self._finish_left()))
-
-    def _add_sighting_or_foot(self, ctx: StepContext) -> None:
-        """Before the sighting frontiers: a stair sighting made since the plan (`ReminisceConfig.new_sightings`),
-        else where the foot of a flight sighted only above the floor should be (`ReminisceConfig.foot_guesses`,
-        `StairSearch.foot_guess`)."""
-        s, c = self.state, self.config.reminisce
-        if not (c.foot_guesses or c.new_sightings) or s.clock.steps > 1 or not self._stage2_search_due(ctx):
-            return  # tried in a visit's first step
-        assert ctx.floor_id is not None
-        if c.new_sightings and (sighting := self.stairs.stair_sighting(ctx.floor_id)) is not None:
-            s.queue.insert(0, Visit(VisitKind.STAIR_SIGHTING, sighting.xy_m, sighting.going_down))
-            s.clock.reset()
-            return
-        visited = s.foot_guesses.setdefault(ctx.floor_id, [])
-        if not c.foot_guesses or len(visited) >= c.foot_guess_visits:
-            return
-        if (xy := self.stairs.foot_guess(ctx, visited)) is not None:
-            visited.append(xy)
-            s.queue.insert(0, Visit(VisitKind.STAIR_FOOT, xy))
-            s.clock.reset()
-
     def _add_sighting_frontier(self, ctx: StepContext) -> None:
         """Stage 2 with no flight to climb: before the stair keypoints (or when nothing is left), the
         nearest frontier beside a stair sighting (`ReminisceConfig.sighting_frontiers`)."""
         s, c, floor = self.state, self.config.reminisce, ctx.floor_id
-        if floor is None or not self._stage2_search_due(ctx):
+        head = s.queue[0].kind if s.queue else None
+        if floor is None or head not in (None, VisitKind.STAIR_KEYPOINT):
             return
         visited = s.sighting_frontiers.setdefault(floor, [])
-        if len(visited) >= c.sighting_frontier_visits:
+        if len(visited) >= c.sighting_frontier_visits or self.stairs.stairs_to_try(ctx, self._finish_left()):
             return
 
         def frontiers() -> NDArray[np.float64]:
@@ -179,7 +151,7 @@ class ReminisceMode:
             if math.dist(ctx.xy, visit.xy) <= self.config.reminisce.sighting_look_distance_m:
                 return None
             goal = self._reachable_near(ctx, visit.xy)
-        elif visit.kind in (VisitKind.STAIR_FRONTIER, VisitKind.STAIR_FOOT):
+        elif visit.kind is VisitKind.STAIR_FRONTIER:
             if math.dist(ctx.xy, visit.xy) <= self.config.explore.frontier_reached_m:
                 return None
             goal = np.array(visit.xy)

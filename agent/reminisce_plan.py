@@ -26,12 +26,10 @@ class VisitKind(enum.Enum):
     STAIR_SIGHTING = "stair_sighting"  # stage 2: stairs detected but not mapped yet
     STAIR_KEYPOINT = "stair_keypoint"  # stage 2: a keypoint the reasoner ranks for stairs
     STAIR_FRONTIER = "stair_frontier"  # stage 2: a frontier beside a stair sighting
-    STAIR_FOOT = "stair_foot"  # stage 2: where the foot of a flight sighted only above the floor should be
     LOOK = "look"  # a look around where a visit ended
 
 
-STAIR_SEARCH = frozenset({VisitKind.STAIR_SIGHTING, VisitKind.STAIR_KEYPOINT, VisitKind.STAIR_FRONTIER,
-                          VisitKind.STAIR_FOOT})
+STAIR_SEARCH = frozenset({VisitKind.STAIR_SIGHTING, VisitKind.STAIR_KEYPOINT, VisitKind.STAIR_FRONTIER})
 LOOK_AFTER = frozenset({VisitKind.KEYPOINT, *STAIR_SEARCH})  # visited, then looked around
 
 

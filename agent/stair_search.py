@@ -13,13 +13,11 @@ import cv2
 import numpy as np
 from aerrnav.agent.aerr_config import AerrConfig
 from aerrnav.agent.floor_ledger import FloorLedger
-from aerrnav.agent.stair_foot import crosses_seen_floor, foot_guesses, within_seen_extent
 from aerrnav.agent.stair_sightings import Sighting, StairSightings
 from aerrnav.agent.step_context import StepContext
 from aerrnav.mapping3d.layers import FloorLayers
 from aerrnav.mapping3d.mapper import Mapper
 from aerrnav.mapping3d.stairs import StairDetection
-from aerrnav.planning.paths import nearest_reachable, traversable_mask
 from numpy.typing import NDArray
 
 
@@ -97,28 +95,6 @@ class StairSearch:
             return None
         k = int(np.flatnonzero(ok)[np.argmin(np.hypot(*(xy[ok] - ctx.xy).T))])
         return float(xy[k, 0]), float(xy[k, 1])
-
-    def foot_guess(self, ctx: StepContext, visited_xy: list[tuple[float, float]]) -> tuple[float, float] | None:
-        """The reachable place (within 1.5 m of a guess) nearest the agent where the foot of a flight
-        sighted only above `foot_guess_min_rise_m` should be (`agent/stair_foot.py`); guesses whose way
-        crosses seen floor or lies outside the floor's seen extent, or within 1 m of a visited one, left
-        out. None if none (`ReminisceConfig.foot_guesses`)."""
-        c, layers, floor = self.config.reminisce, ctx.layers, ctx.floor_id
-        if not (self.sightings_on() and c.foot_guesses) or floor is None or layers is None:
-            return None
-        guesses = foot_guesses(self.sightings.rising_cells(floor), c.foot_guess_min_rise_m)
-        if not guesses:
-            return None
-        traversable = traversable_mask(layers, allow_unknown=True)
-        places = []
-        for guess, lowest in guesses:
-            far_side = not within_seen_extent(layers, np.array(guess))
-            if far_side or crosses_seen_floor(layers, np.array(lowest), np.array(guess)):
-                continue
-            place = nearest_reachable(traversable, layers.frame, ctx.xy, np.array(guess), 1.5)
-            if place is not None and all(math.dist(place, v) > 1.0 for v in visited_xy):
-                places.append((float(place[0]), float(place[1])))
-        return min(places, key=lambda p: math.dist(p, ctx.xy)) if places else None
 
     def railing_cells(self, ctx: StepContext) -> NDArray[np.float64] | None:
         """Railing cells (N, 2) to explore beside (`ExploreConfig.railing_focus`): the floor budget is

@@ -178,15 +178,6 @@ class StairSightings:
         ij = np.array([k[:2] for k, (n, _, d) in grid.items() if self._counts(n, d)], float).reshape(-1, 2)
         return (ij + 0.5) * c.cell_m
 
-    def rising_cells(self, floor_id: int) -> NDArray[np.float64]:
-        """(N, 3) of a floor's counting cells above its level: centre x, y (world m) and the highest
-        stair point there above the floor (m)."""
-        c = self.config
-        grid = self.cells.get(floor_id, {})
-        rows = [((i + 0.5) * c.cell_m, (j + 0.5) * c.cell_m, top) for (i, j, direction), (n, top, d) in grid.items()
-                if direction > 0 and self._counts(n, d)]
-        return np.array(rows, float).reshape(-1, 3)
-
     def mark_visited(self, floor_id: int, xy_m: tuple[float, float]) -> None:
         self.visited.setdefault(floor_id, []).append((float(xy_m[0]), float(xy_m[1])))
 

@@ -87,23 +87,3 @@ def put_sighting(agent: AerrAgent, floor_id: int, xy: tuple[float, float], direc
     cell = sightings.config.cell_m
     sightings.cells[floor_id] = {(int(xy[0] // cell), int(xy[1] // cell), direction): [10, top_m, 2]}
     return cell
-
-
-def stage2_after_sighting(world, layers: FloorLayers, at_xy, sighting_xy, top_m: float,
-                          switches: dict | None = None):
-    """REMINISCE at `at_xy` on hand-made layers: the floor budget spent, no flight mapped, this floor's only
-    stair sighting (`sighting_xy`, `top_m` up) visited; ReminisceConfig `switches` set. (context, mode)."""
-    from aerrnav.agent.modes import Mode
-
-    agent, obs = warmed_agent(world)
-    p = agent.parts
-    ctx = synthetic_context(obs, layers, at_xy)
-    p.mapper.stairs = []
-    put_sighting(agent, 0, sighting_xy, 1, top_m)
-    p.sightings.mark_visited(0, sighting_xy)
-    p.handoff.floor_budget_spent = True
-    reminisce = p.modes[Mode.REMINISCE]
-    if switches:
-        section = reminisce.config.reminisce.model_copy(update=switches)
-        reminisce.config = reminisce.config.model_copy(update={"reminisce": section})
-    return ctx, reminisce

@@ -24,7 +24,6 @@ from tests.agent_support import (
     empty_layers,
     put_sighting,
     small_world,
-    stage2_after_sighting,
     stair_at,
     synthetic_context,
     warmed_agent,
@@ -698,10 +697,17 @@ def test_a_climb_blocked_with_no_tread_mapped_beyond_it_scans_once(world) -> Non
 def test_a_stair_sighting_seen_side_on_sends_the_agent_to_its_stairwell_edge(world) -> None:
     """The sighting visited and no flight mapped: stage 2 walks to the frontier on the edge of the unknown
     block the stair pixels lie beside, before anything farther."""
+    agent, obs = warmed_agent(world)
+    p = agent.parts
     layers = empty_layers((200, 200))
     layers.explored[:, :] = True
     layers.explored[60:100, 60:120] = False  # the stairwell: x 3-5 m, y 3-6 m
-    ctx, reminisce = stage2_after_sighting(world, layers, (1.0, 1.0), (2.9, 4.5), 2.5)
+    ctx = synthetic_context(obs, layers, (1.0, 1.0))
+    p.mapper.stairs = []
+    put_sighting(agent, 0, (2.9, 4.5), 1, 2.5)
+    p.sightings.mark_visited(0, (2.9, 4.5))
+    p.handoff.floor_budget_spent = True
+    reminisce = p.modes[Mode.REMINISCE]
     reminisce.enter(ctx)
     reminisce.step(ctx)
     head = reminisce.state.queue[0]
