@@ -15,8 +15,10 @@ by spaces (field order from the Matterport3D house-file documentation, `data_org
     V vertex_index surface_index label px py pz nx ny nz 0 0 0
     C category_index category_mapping_index category_mapping_name mpcat40_index mpcat40_name 0 0 0 0 0
     O object_index region_index category_index px py pz a0x a0y a0z a1x a1y a1z r0 r1 r2 0 0 0 0 0 0 0 0
+    P portal_index region0_index region1_index label xlo ylo zlo xhi yhi zhi 0 0 0 0
 
-(`P` portals and panoramas, `I` images and `E` segments are not needed here and skipped.)
+Portals and panoramas share the letter `P`: the first `#portals` `P` records are portals, the
+rest panoramas (skipped, as are `I` images and `E` segments).
 Indices start at 0; -1 is "none". Category names write spaces as `#`.
 
 What becomes of them (`mp3d_semantics`):
@@ -49,6 +51,7 @@ from typing import Any
 
 import numpy as np
 from aerrnav.datasets.hm3d_semantics import canonical_label, project_category, transfer_triangle_ids
+from aerrnav.datasets.mp3d_portals import house_doors
 from aerrnav.datasets.scene import Floor, InstanceInfo, Room, SceneFileError
 from numpy.typing import NDArray
 
@@ -119,6 +122,16 @@ class HouseObject:
     radii: tuple[float, float, float]  # m, half extents along the axes
 
 
+@dataclass(frozen=True)
+class HousePortal:
+    index: int
+    region0: int  # -1: none
+    region1: int  # -1: none
+    label: str
+    bbox_lo: tuple[float, float, float]  # m
+    bbox_hi: tuple[float, float, float]  # m
+
+
 @dataclass
 class House:
     """The records of a `.house` file that give floors, rooms and objects, by index."""
@@ -129,6 +142,7 @@ class House:
     regions: dict[int, HouseRegion] = field(default_factory=dict)
     categories: dict[int, HouseCategory] = field(default_factory=dict)
     objects: dict[int, HouseObject] = field(default_factory=dict)
+    portals: dict[int, HousePortal] = field(default_factory=dict)
     surface_region: dict[int, int] = field(default_factory=dict)  # surface index -> region index
     surface_vertices: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # in file order
 
@@ -151,6 +165,8 @@ _RECORDS: dict[str, tuple[str, tuple[tuple[str, type], ...]]] = {
     "O": ("objects", (("object_index", _I), ("region_index", _I), ("category_index", _I),
                       ("px", _F), ("py", _F), ("pz", _F), ("a0x", _F), ("a0y", _F), ("a0z", _F),
                       ("a1x", _F), ("a1y", _F), ("a1z", _F), ("r0", _F), ("r1", _F), ("r2", _F))),
+    "P": ("portals", (("portal_index", _I), ("region0_index", _I), ("region1_index", _I), ("label", _S),
+                      ("xlo", _F), ("ylo", _F), ("zlo", _F), ("xhi", _F), ("yhi", _F), ("zhi", _F))),
 }  # fmt: skip
 _HEADER_COUNTS = ("images", "panoramas", "vertices", "surfaces", "segments", "objects", "categories",
                   "regions", "portals", "levels")  # H fields 3..12, after name and label
@@ -214,6 +230,11 @@ def read_house(path: Path) -> House:
             continue
         if announced is None:
             raise SceneFileError(f"{where}: {kind} record before the H (house) line")
+        if kind == "P" and seen["portals"] >= announced["portals"]:
+            continue  # a panorama
+        if kind == "P" and len(tokens) > 1 and not tokens[1].lstrip("-").isdigit():
+            raise SceneFileError(f"{where}: P record: H line announces {announced['portals']} portals, the file "
+                                 f"has {seen['portals']} before its first panorama ({tokens[1]!r})")
         count_name, spec = _RECORDS[kind]
         v = _record(tokens, spec, where)
         index = v[spec[0][0]]
@@ -224,7 +245,7 @@ def read_house(path: Path) -> House:
         _add_record(house, kind, v, where)
     if announced is None:
         raise SceneFileError(f"{path}: no H (house) line")
-    for name in ("levels", "regions", "surfaces", "vertices", "categories", "objects"):
+    for name in ("levels", "regions", "portals", "surfaces", "vertices", "categories", "objects"):
         if seen[name] != announced[name]:
             raise SceneFileError(f"{path}: H line announces {announced[name]} {name}, the file has {seen[name]}"
                                  + (" (truncated?)" if seen[name] < announced[name] else ""))
@@ -244,6 +265,11 @@ def _add_record(house: House, kind: str, v: dict[str, Any], where: str) -> None:
         refers("level_index", house.levels, v["level_index"])
         house.regions[v["region_index"]] = HouseRegion(v["region_index"], v["level_index"], v["label"], _lo(v),
                                                        _hi(v), v["height"])
+    elif kind == "P":
+        refers("region0_index", house.regions, v["region0_index"])
+        refers("region1_index", house.regions, v["region1_index"])
+        house.portals[v["portal_index"]] = HousePortal(v["portal_index"], v["region0_index"], v["region1_index"],
+                                                       v["label"], _lo(v), _hi(v))
     elif kind == "S":
         refers("region_index", house.regions, v["region_index"])
         house.surface_region[v["surface_index"]] = v["region_index"]
@@ -550,7 +576,7 @@ def instance_ids_from_object_ids(object_ids: NDArray[np.int32], house: House, pa
 
 def mp3d_semantics(house_path: Path, semantic_ply: Path | None, vertices_world: NDArray[np.float64],
                    triangles: NDArray[np.int32]) -> dict[str, Any]:
-    """Scene keyword arguments (instances, rooms, floors, per-triangle ids, metadata) from an MP3D
+    """Scene keyword arguments (instances, rooms, floors, doors, per-triangle ids, metadata) from an MP3D
     `.house` and, when given, its `_semantic.ply` (module docstring; both z up, world frame)."""
     house = read_house(house_path)
     floors, level_floor = house_floors(house)
@@ -564,9 +590,10 @@ def mp3d_semantics(house_path: Path, semantic_ply: Path | None, vertices_world: 
         metadata["semantic_mesh"] = semantic_ply.name
     instances = house_instances(house, level_floor, floors)
     rooms = house_rooms(house, level_floor, floors)
+    doors = house_doors(house.portals.values(), rooms, house_path)
     labelled = float(np.mean(ids > 0)) if len(ids) else 0.0
-    log.info("%s: %d floors, %d rooms, %d objects; per-triangle ids %s", house_path, len(floors), len(rooms),
-             len(instances), f"from {semantic_ply.name} ({100.0 * labelled:.0f}% labelled)" if semantic_ply
+    log.info("%s: %d floors, %d rooms, %d doors, %d objects; per-triangle ids %s", house_path, len(floors),
+             len(rooms), len(doors), len(instances), f"from {semantic_ply.name} ({100.0 * labelled:.0f}% labelled)" if semantic_ply
              else "unknown (no _semantic.ply: all 0)")
     return {"triangle_instance_ids": ids, "instances": instances, "rooms": rooms, "floors": floors,
-            "metadata": metadata}
+            "doors": doors, "metadata": metadata}

@@ -1,17 +1,20 @@
 """A tiny two-level scene in Habitat's MP3D layout (`X.glb`, `X.house`, `X_semantic.ply`), written
-here: levels -> floors, regions -> rooms, objects -> instances, per-face object ids -> triangle ids,
+here: levels -> floors, regions -> rooms, portals -> doors, objects -> instances, per-face object ids
+-> triangle ids,
 and clear errors for truncated or malformed files."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 from aerrnav.datasets.glb import write_glb
 from aerrnav.datasets.mesh_scene import load_scene, resolve_up_axis
-from aerrnav.datasets.mp3d_house import read_house, read_semantic_ply, region_room_type
-from aerrnav.datasets.scene import Floor, SceneFileError
+from aerrnav.datasets.mp3d_house import HousePortal, read_house, read_semantic_ply, region_room_type
+from aerrnav.datasets.mp3d_portals import portal_door
+from aerrnav.datasets.scene import Door, Floor, Room, SceneFileError
 
 SCAN = "tinyScan01"
 UPPER_Z = 3.0
@@ -19,19 +22,23 @@ UPPER_Z = 3.0
 # Level 0 is the upper storey on purpose: floors are numbered from the lowest.
 HOUSE_LINES = [
     "ASCII 1.1",
-    f"H {SCAN} house 0 0 4 1 0 6 5 4 0 2  0 0 0 0 0  0 0 0 8 5 5.8  0 0 0 0 0",
+    f"H {SCAN} house 0 1 4 1 0 6 5 4 3 2  0 0 0 0 0  0 0 0 8 5 5.8  0 0 0 0 0",
     "L 0 2 -  4 2.5 3  0 0 3 8 5 5.8  0 0 0 0 0",
     "L 1 2 -  4 2.5 0  0 0 0 8 5 2.8  0 0 0 0 0",
     "R 0 1 0 0 k  2 2.5 0  0 0 0 4 5 2.8  2.8  0 0 0 0",
     "R 1 1 0 0 l  6 2.5 0  4 0 0 8 5 2.8  2.8  0 0 0 0",
     "R 2 0 0 0 b  4 2.5 3  0 0 3 6 5 5.8  2.6  0 0 0 0",
     "R 3 0 0 0 Z  7 2.5 3  6 0 3 8 5 5.8  2.6  0 0 0 0",
+    "P 0 0 1 door  4 0 0 4 1 2  0 0 0 0",  # kitchen -> living room: a 1 m door in the wall x = 4
+    "P 1 2 3 -  6 2 3 6 3 5  0 0 0 0",  # to the junk region: no door
+    "P 2 1 0 -  4 4 0 4 4.2 2  0 0 0 0",  # 0.2 m wide: no opening
     "S 0 2 0 floor  3 2.5 3  0 0 1  0 0 3 6 5 3  0 0 0 0 0",
     # The bedroom's outline, clockwise: read back counter-clockwise.
     "V 0 0 -  0 0 3  0 0 1  0 0 0",
     "V 1 0 -  0 5 3  0 0 1  0 0 0",
     "V 2 0 -  6 5 3  0 0 1  0 0 0",
     "V 3 0 -  6 0 3  0 0 1  0 0 0",
+    "P a1b2c3 0 2 0  3 2.5 4.5  0 0 0 0 0",  # a panorama: also a P record, after the portals
     "C 0 5 dining#chair 3 chair 0 0 0 0 0",
     "C 1 7 tv 22 tv_monitor 0 0 0 0 0",
     "C 2 9 bed 11 bed 0 0 0 0 0",
@@ -43,7 +50,6 @@ HOUSE_LINES = [
     "O 3 3 3  7 1 3.5  1 0 0  0 1 0  0.4 0.3 0.5  0 0 0 0 0 0 0 0",
     "O 4 -1 4  0 2.5 1.4  0 1 0  0 0 1  2.5 1.4 0.05  0 0 0 0 0 0 0 0",
     "O 5 1 -1  5 1 0.2  1 0 0  0 1 0  0.1 0.1 0.2  0 0 0 0 0 0 0 0",
-    "P 0 0 1 -  4 0 0 4 1 2  0 0 0 0",
     "E 0 0 7 0.5  1 1 0.45  0.8 0.8 0 1.2 1.2 0.9  0 0 0 0 0",
 ]
 
@@ -144,6 +150,24 @@ def test_objects_become_instances_with_objectnav_categories(scan: Path) -> None:
     assert scene.instances_of("tv_monitor") == [2]
 
 
+def test_portals_between_two_rooms_become_doors(scan: Path) -> None:
+    (door,) = load_scene(scan / f"{SCAN}.glb").doors  # the junk region's and the 0.2 m one are left out
+    assert door == Door(0, (4.0, 0.5), 1.0, 2.0, 0.0, (0, 1))  # normal from the kitchen to the living room
+
+
+@pytest.mark.parametrize(("lo", "hi", "normal_yaw_rad"), [
+    ((4, 0, 0), (4, 1, 2), 0.0), ((0, 2, 0), (1, 2, 2), math.pi / 2),
+])  # fmt: skip
+def test_a_portal_door_faces_from_its_first_room_to_its_second(lo: tuple, hi: tuple, normal_yaw_rad: float) -> None:
+    west = Room(0, 0, "kitchen", ((0, 0), (4, 0), (4, 2), (0, 2)))
+    east = Room(1, 0, "hallway", ((4, 0), (8, 0), (8, 2), (4, 2)) if lo[0] == 4 else ((0, 2), (4, 2), (4, 4), (0, 4)))
+    portal = HousePortal(0, 0, 1, "door", lo, hi)
+    forth, back = portal_door(portal, west, east), portal_door(portal, east, west)
+    assert forth is not None and back is not None
+    assert forth.normal_yaw_rad == pytest.approx(normal_yaw_rad)
+    assert math.cos(back.normal_yaw_rad - normal_yaw_rad) == pytest.approx(-1.0)  # the other way
+
+
 def test_faces_object_ids_become_triangle_ids(scan: Path) -> None:
     scene = load_scene(scan / f"{SCAN}.glb")
     object_ids = mesh_arrays()[2]
@@ -186,13 +210,15 @@ def _replace(line_start: str, new: str | None) -> list[str]:
 
 @pytest.mark.parametrize(("lines", "message"), [
     (["ASCII 1.0", *HOUSE_LINES[1:]], "line 1: expected 'ASCII 1.1'"),
-    (HOUSE_LINES[:-6], r"H line announces 6 objects, the file has 2 \(truncated\?\)"),
-    (_replace("O 5", "O 5 1 -1  5 1 0.2  1 0 0  0 1"), r"line 24: O record: a1z: missing \(expected at least 15"),
+    (HOUSE_LINES[:-6], r"H line announces 6 objects, the file has 1 \(truncated\?\)"),
+    (_replace("O 5", "O 5 1 -1  5 1 0.2  1 0 0  0 1"), r"line 28: O record: a1z: missing \(expected at least 15"),
     (_replace("R 2", "R 2 x 0 0 b  4 2.5 3  0 0 3 6 5 5.8  2.6"), "line 7: R record: level_index: not an integer: 'x'"),
     (_replace("R 2", "R 2 0 0 0 b  4 2.5 3  0 0 nan 6 5 5.8  2.6"), "line 7: R record: zlo: not finite"),
-    (_replace("O 1", "O 1 1 9  7 4 1.2  1 0 0  0 0 1  0.6 0.3 0.05"), "line 20: O record: category_index: 9 is not defined"),
+    (_replace("O 1", "O 1 1 9  7 4 1.2  1 0 0  0 0 1  0.6 0.3 0.05"), "line 24: O record: category_index: 9 is not defined"),
     (_replace("R 1", "R 7 1 0 0 l  6 2.5 0  4 0 0 8 5 2.8  2.8"), "line 6: R record: region_index: expected 1"),
     (_replace("H ", None), "line 2: L record before the H"),
+    (_replace("P 2", None), r"line 16: P record: H line announces 3 portals, the file has 2 before its first panorama"),
+    (_replace("P 1", "P 1 2 7 -  6 2 3 6 3 5  0 0 0 0"), "line 10: P record: region1_index: 7 is not defined"),
 ])  # fmt: skip
 def test_malformed_house_files_name_file_line_and_field(tmp_path: Path, lines: list[str], message: str) -> None:
     path = tmp_path / "bad.house"
