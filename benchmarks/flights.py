@@ -14,6 +14,10 @@ the per-frame mapper's own) and after it:
   the detector counts them: one tread each), capped at 1;
 - parts: detections whose cells fall on the flight's footprint.
 
+With `--off-flight-frames` only the frames taken standing on a floor level are mapped (the
+frames on the flights and their landings are dropped): each flight is then seen from its two
+floors, from below and from above, and never walked, which is what the join is for.
+
 The last printed line is one JSON object with the figures and the after/before ratios.
 """
 
@@ -29,6 +33,7 @@ from typing import Any
 import numpy as np
 
 ENTRY_MATCH_M = 0.5  # a detected entry within this of the true one matches (m)
+ON_FLOOR_M = 0.05  # feet this close to a floor's height stand on that floor (m)
 
 
 def _true_floor_of(scene, mapper, floor_id: int | None) -> int | None:
@@ -68,8 +73,14 @@ def score_flight(scene, mapper, truth, stairs) -> dict[str, Any]:
     return best
 
 
-def survey_and_map(seed: int, survey_steps: int) -> dict[str, Any]:
-    """Survey one house, map it, and score its staircases before and after joining flights."""
+def on_a_floor(scene, foot_z_m: float) -> bool:
+    """Whether feet at `foot_z_m` stand on one of the scene's floor levels (not on a flight or landing)."""
+    return any(abs(foot_z_m - f.z_m) <= ON_FLOOR_M for f in scene.floors)
+
+
+def survey_and_map(seed: int, survey_steps: int, off_flight_frames: bool = False) -> dict[str, Any]:
+    """Survey one house, map it (with `off_flight_frames`, only the frames standing on a floor), and
+    score its staircases before and after joining flights."""
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.simulator import SimConfig
     from aerrnav.datasets.survey import SurveyConfig, record_survey
@@ -78,9 +89,12 @@ def survey_and_map(seed: int, survey_steps: int) -> dict[str, Any]:
     logging.getLogger("aerrnav").setLevel(logging.WARNING)
     scene = generate_house(seed, HouseConfig(n_floors=(2, 3)))
     mapper = Mapper()
-    t0, frames = time.perf_counter(), 0
+    t0, frames, dropped = time.perf_counter(), 0, 0
     for obs in record_survey(scene, SimConfig(width_px=320, height_px=240), SurveyConfig(max_steps=survey_steps, seed=seed),
                              seed):
+        if off_flight_frames and not on_a_floor(scene, float(obs.pose.xyz_array()[2])):
+            dropped += 1
+            continue
         mapper.step(obs.depth_m, obs.K, obs.T_world_cam, obs.rgb)
         frames += 1
     before = list(mapper.stairs)
@@ -90,7 +104,7 @@ def survey_and_map(seed: int, survey_steps: int) -> dict[str, Any]:
         flights.append({"kind": truth.kind, "floors": list(truth.floors), "risers": truth.n_risers,
                         "before": score_flight(scene, mapper, truth, before),
                         "after": score_flight(scene, mapper, truth, mapper.stairs)})
-    return {"seed": seed, "frames": frames, "floors_true": len(scene.floors), "floors_found": len(mapper.floors),
+    return {"seed": seed, "frames": frames, "frames_off_floor_dropped": dropped, "floors_true": len(scene.floors), "floors_found": len(mapper.floors),
             "detections_before": len(before), "detections_after": len(mapper.stairs), "parts_joined": joined,
             "flights": flights, "wall_s": round(time.perf_counter() - t0, 1)}
 
@@ -111,22 +125,25 @@ def main() -> None:
     parser.add_argument("--houses", type=int, default=8, help="Houses surveyed.")
     parser.add_argument("--survey-steps", type=int, default=2000, help="Step budget of each survey.")
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
+    parser.add_argument("--off-flight-frames", action="store_true",
+                        help="Map only the frames standing on a floor level: flights seen from both floors, never walked.")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     seeds = [args.seed + k for k in range(args.houses)]
     with ProcessPoolExecutor(args.workers) as pool:
-        houses = list(pool.map(survey_and_map, seeds, [args.survey_steps] * len(seeds)))
+        houses = list(pool.map(survey_and_map, seeds, [args.survey_steps] * len(seeds),
+                               [args.off_flight_frames] * len(seeds)))
     for h in houses:
         for f in h["flights"]:
             b, a = f["before"], f["after"]
             print(f"house {h['seed']} {f['kind']:8s} floors {f['floors']} {f['risers']} risers: "
                   f"before found {b['found']} both {b['both_entries']} treads {b['tread_coverage']:.2f} parts {b['parts']}; "
                   f"after found {a['found']} both {a['both_entries']} treads {a['tread_coverage']:.2f} parts {a['parts']}")
-        print(f"house {h['seed']}: {h['frames']} frames, floors {h['floors_found']}/{h['floors_true']}, "
+        print(f"house {h['seed']}: {h['frames']} frames ({h['frames_off_floor_dropped']} off a floor dropped), floors {h['floors_found']}/{h['floors_true']}, "
               f"{h['detections_before']} -> {h['detections_after']} detections ({h['parts_joined']} joined), {h['wall_s']} s")
     before, after = summarise(houses, "before"), summarise(houses, "after")
     figures: dict[str, Any] = {
-        "houses": len(houses), "staircases": sum(len(h["flights"]) for h in houses),
+        "houses": len(houses), "off_flight_frames": args.off_flight_frames, "staircases": sum(len(h["flights"]) for h in houses),
         "floor_count_accuracy": float(np.mean([h["floors_found"] == h["floors_true"] for h in houses])),
         "parts_joined": sum(int(h["parts_joined"]) for h in houses),
         "before": before, "after": after,

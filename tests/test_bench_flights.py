@@ -66,3 +66,10 @@ def test_the_summary_counts_every_staircase(bench) -> None:
     missed = {"found": False, "both_entries": False, "tread_coverage": 0.0, "parts": 0}
     houses = [{"flights": [{"before": flight, "after": flight}, {"before": missed, "after": missed}]}]
     assert bench.summarise(houses, "before") == {"found": 0.5, "both_entries": 0.0, "tread_coverage": 0.25, "one_part": 0.0}
+
+
+def test_off_flight_frames_keep_only_feet_on_a_floor_level(bench) -> None:
+    scene, _, _ = _world()
+    assert bench.on_a_floor(scene, 0.02) and bench.on_a_floor(scene, 2.78)
+    assert not bench.on_a_floor(scene, 0.175)  # on the first tread
+    assert not bench.on_a_floor(scene, 1.4)  # on a landing half way up
