@@ -95,12 +95,11 @@ class MotionConfig(_Section):
     )
     lattice_escape: bool = Field(
         default=True,
-        description="Beyond the paper; part of the recovery state (off with use_recovery=False). Once confined "
-                    "(the last confine_window_steps positions within confine_radius_m of their mean, with "
-                    "confine_min_bumps blocked steps among them or one pose back confine_pose_repeats times), plan "
-                    "the way on in the agent's own moves (agent/lattice_escape.py) and take it: addresses a band "
-                    "barely wider than the body, and a loop of side-steps and re-aims, which path following and "
-                    "side-steps never leave.",
+        description="Beyond the paper. Once confined (the last confine_window_steps positions within "
+                    "confine_radius_m of their mean, with confine_min_bumps blocked steps among them or one pose "
+                    "back confine_pose_repeats times), plan the way on in the agent's own moves "
+                    "(agent/lattice_escape.py) and take it: addresses a band barely wider than the body, and a "
+                    "loop of side-steps and re-aims, which path following and side-steps never leave.",
     )
     confine_window_steps: int = Field(default=40, ge=2, description="Positions the confinement test looks at.")
     confine_radius_m: float = Field(default=0.5, gt=0, description="Confined: all those positions this close to their mean (m).")

@@ -51,9 +51,7 @@ class EpisodeParts:
 def build_episode_parts(config: AerrConfig, backends: Backends, body: AgentBody) -> EpisodeParts:
     mapper, targets, sightings = Mapper(config.mapper), TargetMemory(config.targets), StairSightings(config.stair_sightings)
     keypoints, ledger, handoff = KeypointGraph(), FloorLedger(), Handoff()
-    # The lattice escape is a recovery from being stuck: without the recovery state, none.
-    motion_config = config.motion if config.use_recovery else config.motion.model_copy(update={"lattice_escape": False})
-    motion = Motion(motion_config, WaypointFollower(config.follower, body), body)
+    motion = Motion(config.motion, WaypointFollower(config.follower, body), body)
     stairs = StairSearch(config, mapper, ledger, sightings)
     holes = HoleFinder(config.inspect, ledger, stairs)
     views = KeypointViews(keypoints, backends)

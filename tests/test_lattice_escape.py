@@ -100,14 +100,3 @@ def test_confinement_needs_a_small_area_and_bumps() -> None:
     assert motion.confined(window)
     motion.note_position(np.array([2.5, 1.0]))  # out
     assert not motion.confined(window + 1)
-
-
-@pytest.mark.parametrize(("preset", "escape"), [("aerr", True), ("exp_rec", True), ("exp", False),
-                                                ("exp_rem", False), ("nearest_frontier", False)])
-def test_the_lattice_escape_belongs_to_the_recovery_state(preset: str, escape: bool) -> None:
-    from aerrnav.agent.factory import make_aerr_agent
-
-    from tests.synthetic import staircase_scene
-
-    agent = make_aerr_agent(staircase_scene("straight"), preset, strict=True)
-    assert agent.parts.motion.config.lattice_escape is escape
