@@ -93,18 +93,6 @@ class MotionConfig(_Section):
                     "clears them, as no path does (None: only then). Addresses a doorway sealed by a contact at "
                     "its jamb, the detour running through unknown space that turns out to be walls.",
     )
-    lattice_escape: bool = Field(
-        default=True,
-        description="Beyond the paper. Once confined (the last confine_window_steps positions within "
-                    "confine_radius_m of their mean, with confine_min_bumps blocked steps among them or one pose "
-                    "back confine_pose_repeats times), plan the way on in the agent's own moves "
-                    "(agent/lattice_escape.py) and take it: addresses a band barely wider than the body, and a "
-                    "loop of side-steps and re-aims, which path following and side-steps never leave.",
-    )
-    confine_window_steps: int = Field(default=40, ge=2, description="Positions the confinement test looks at.")
-    confine_radius_m: float = Field(default=0.5, gt=0, description="Confined: all those positions this close to their mean (m).")
-    confine_min_bumps: int = Field(default=4, ge=1, description="Confined: at least this many blocked steps in the window.")
-    confine_pose_repeats: int = Field(default=3, ge=2, description="Confined: one pose this many times in the window.")
 
 
 class ExploreConfig(_Section):
@@ -268,16 +256,6 @@ class InspectConfig(_Section):
     )
     max_steps: int = Field(default=90, ge=2, description="Steps to reach, face and look into a hole before giving up.")
     looks: int = Field(default=2, ge=1, description="Looks into one hole, from spots apart, until a staircase down is found.")
-    railing_ends: bool = Field(
-        default=True,
-        description="Beyond the paper. Once the floor budget is spent with no flight or stair sighting known and a "
-                    "railing seen (the railing focus's condition), look down from past each end of the railing "
-                    "(agent/railing_ends.py): addresses a flight going down fenced by a railing, whose treads a "
-                    "level camera sees only from the railing's open end, with no frontier left beside it.",
-    )
-    railing_end_reach_m: float = Field(default=0.9, gt=0, description="Look from this far past a railing's end (m).")
-    railing_spot_reached_m: float = Field(default=0.35, gt=0, description="A railing end's look spot this close is reached (m).")
-    railing_end_looks: int = Field(default=2, ge=0, description="Railing ends looked past per floor at most.")
 
 
 class NavigateConfig(_Section):

@@ -35,7 +35,6 @@ class FloorLedger:
     came_up_at: dict[int, tuple[float, float]] = field(default_factory=dict)  # floor -> where a climb up ended
     inspected_cells: dict[int, NDArray[np.bool_]] = field(default_factory=dict)  # floor -> holes looked into
     railing_focus_choices: dict[int, int] = field(default_factory=dict)  # floor -> choices beside a railing
-    railing_ends_looked: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> ends (m)
 
     def count_explore_step(self, floor_id: int, step: int) -> int:
         """One more exploration step on `floor_id`, at episode step `step`; the floor's total."""

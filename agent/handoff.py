@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from aerrnav.agent.railing_ends import RailingEnd
 from aerrnav.mapping3d.stairs import StairDetection
 from aerrnav.planning.objective import FrontierChoice
 
@@ -23,6 +22,5 @@ class Handoff:
 
     frontier_goal: FrontierChoice | None = None  # EXPLORE (on STUCK) -> RECOVER: the frontier it could not reach
     hole_xy: tuple[float, float] | None = None  # EXPLORE (on DROP_SEEN) -> INSPECT: the hole to look into (m)
-    railing_end: RailingEnd | None = None  # EXPLORE (on RAILING_END) -> INSPECT: the railing end to look past
     floor_budget_spent: bool = False  # EXPLORE (on FLOOR_BUDGET_SPENT) -> REMINISCE; SPIN clears it on a new floor
     climb: ClimbOrder | None = None  # REMINISCE (on STAIRS_REACHED) -> CLIMB

@@ -126,9 +126,6 @@ class ExploreMode:
         if (hole := self.holes.hole_to_inspect(ctx)) is not None:
             self.handoff.hole_xy = hole
             return emit(Event.DROP_SEEN)
-        if (railing_end := self.holes.railing_end_to_inspect(ctx)) is not None:
-            self.handoff.railing_end = railing_end
-            return emit(Event.RAILING_END)
         if c.use_recovery and s.goal is not None and self.motion.stuck(c.recovery.n_rec, c.recovery.d_rec_m):
             self.handoff.frontier_goal = s.goal
             return emit(Event.STUCK)

@@ -3,10 +3,6 @@
 A staircase going down shows no tread to a level camera, only rays that pass through the
 floor (`FloorLayers.drops`). The agent walks to the hole's near edge, faces it, looks down
 30°, sweeps one turn either side and looks up; the stair detector then sees the treads.
-
-A railing around the stairwell hides even those rays; its open end is where the flight's
-head is (agent/railing_ends.py). Past a railing's end, the agent faces back along the fence,
-into its open end, looks down and sweeps two turns either side (`InspectConfig.railing_ends`).
 """
 
 from __future__ import annotations
@@ -21,20 +17,15 @@ from aerrnav.agent.floor_ledger import FloorLedger
 from aerrnav.agent.handoff import Handoff
 from aerrnav.agent.modes import Act, Event, act, emit
 from aerrnav.agent.motion import Motion
-from aerrnav.agent.railing_ends import RailingEnd, railing_ends
 from aerrnav.agent.stair_search import StairSearch
 from aerrnav.agent.step_context import StepContext
 from aerrnav.agent.targets import TargetMemory
 from aerrnav.datasets.env import Action
 from aerrnav.mapping3d.layers import FloorLayers
 from aerrnav.planning.frontiers import explored_window
-from aerrnav.planning.paths import nearest_reachable, traversable_mask
 from numpy.typing import NDArray
 
 SWEEP = (Action.TURN_LEFT, Action.TURN_RIGHT, Action.TURN_RIGHT, Action.TURN_LEFT)  # one turn either side and back
-WIDE_SWEEP = (Action.TURN_LEFT,) * 2 + (Action.TURN_RIGHT,) * 4 + (Action.TURN_LEFT,) * 2  # two turns either side
-RAILING_SPOT_SNAP_M = 0.3  # a railing end's look spot moves this far at most, onto a reachable known-free cell
-RAILING_RECHECK_STEPS = 10  # railing ends with no reachable spot are looked for again this many steps later
 
 
 def tilted_look(ctx: StepContext, toward_xy: tuple[float, float], turn_deg: float) -> list[Action]:
@@ -45,52 +36,11 @@ def tilted_look(ctx: StepContext, toward_xy: tuple[float, float], turn_deg: floa
     return [turn] * turns + [Action.LOOK_DOWN, *SWEEP, Action.LOOK_UP]
 
 
-def opens_onto_floor(layers: FloorLayers, end: RailingEnd, beyond_m: float = 0.5) -> bool:
-    """Whether the floor `beyond_m` past a railing's end is seen and clear: the fence ends there. Unseen,
-    the fence may go on out of sight; an obstacle there is the wall it meets, a hole or a flight the
-    well it fences."""
-    a, b = np.array(end.end_xy_m), np.array(end.spot_xy_m)
-    p = a + beyond_m * (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
-    i, j, inside = layers.frame.ij_from_xy(p[None])
-    if not inside[0]:
-        return False
-    cell = (i[0], j[0])
-    return bool(layers.explored[cell] and not (layers.obstacle[cell] or layers.drops[cell] or layers.stairs[cell]))
-
-
 class HoleFinder:
     """Holes in the floor not looked into yet (stairwells seen from above)."""
 
     def __init__(self, config: InspectConfig, ledger: FloorLedger, stairs: StairSearch) -> None:
         self.config, self.ledger, self.stairs = config, ledger, stairs
-        self.railing_check_step = -1  # the step railing ends are looked for again at
-
-    def railing_end_to_inspect(self, ctx: StepContext) -> RailingEnd | None:
-        """`InspectConfig.railing_ends`: the railing end nearest the agent not looked past yet, its look
-        spot moved onto a reachable known-free cell, while the railing focus's condition holds
-        (`StairSearch.railing_cells`: the floor budget spent, no flight or sighting known, a railing seen),
-        up to `railing_end_looks` a floor; None otherwise."""
-        c, floor, layers = self.config, ctx.floor_id, ctx.layers
-        if not (c.enabled and c.railing_ends) or floor is None or layers is None or ctx.step < self.railing_check_step:
-            return None
-        looked = self.ledger.railing_ends_looked.get(floor, [])
-        if len(looked) >= c.railing_end_looks or (rails := self.stairs.railing_cells(ctx)) is None:
-            return None
-        self.railing_check_step = ctx.step + RAILING_RECHECK_STEPS
-        cell_m = self.stairs.sightings.config.cell_m
-        fresh = [e for e in railing_ends(rails, cell_m, c.railing_end_reach_m)
-                 if all(math.dist(e.end_xy_m, done) > 2 * cell_m for done in looked) and opens_onto_floor(layers, e)]
-        traversable = traversable_mask(layers, allow_unknown=False) if fresh else None
-        spots = []
-        for end in sorted(fresh, key=lambda e: math.dist(e.spot_xy_m, ctx.xy)):
-            assert traversable is not None
-            spot = nearest_reachable(traversable, layers.frame, ctx.xy, np.array(end.spot_xy_m), RAILING_SPOT_SNAP_M)
-            if spot is not None:
-                moved = np.asarray(spot, float) - np.array(end.spot_xy_m)
-                spots.append(RailingEnd(end.end_xy_m, (float(spot[0]), float(spot[1])),
-                                        (end.face_xy_m[0] + float(moved[0]), end.face_xy_m[1] + float(moved[1]))))
-                break
-        return spots[0] if spots else None
 
     def hole_to_inspect(self, ctx: StepContext) -> tuple[float, float] | None:
         """The nearest hole (centroid, world xy m) of at least `min_drop_area_m2` not inspected and
@@ -129,7 +79,6 @@ class HoleFinder:
 @dataclass
 class InspectState:
     hole_xy: tuple[float, float] | None = None
-    railing_end: RailingEnd | None = None
     queued: list[Action] = field(default_factory=list)
     steps: int = 0
     spots: list[tuple[float, float]] = field(default_factory=list)  # where it looked from, or could not reach
@@ -139,8 +88,7 @@ class InspectState:
 
 
 class InspectMode:
-    """Look into the hole `Handoff.hole_xy` from up to `looks` spots, until a staircase down is known; or
-    past the railing end `Handoff.railing_end`, once."""
+    """Look into the hole `Handoff.hole_xy` from up to `looks` spots, until a staircase down is known."""
 
     def __init__(self, config: InspectConfig, targets: TargetMemory, motion: Motion, stairs: StairSearch,
                  holes: HoleFinder, handoff: Handoff, turn_deg: float) -> None:
@@ -149,7 +97,7 @@ class InspectMode:
         self.state = InspectState()
 
     def enter(self, ctx: StepContext) -> None:
-        self.state = InspectState(hole_xy=self.handoff.hole_xy, railing_end=self.handoff.railing_end)
+        self.state = InspectState(hole_xy=self.handoff.hole_xy)
 
     def give_up(self, ctx: StepContext) -> None:
         self.state.given_up = True
@@ -158,15 +106,12 @@ class InspectMode:
         s, c = self.state, self.config
         if self.targets.confirmed(ctx.floor_id):
             return emit(Event.TARGET_CONFIRMED)
-        assert s.hole_xy is not None or s.railing_end is not None
+        assert s.hole_xy is not None
         s.steps += 1
         if s.queued:
             return act(s.queued.pop(0))
         if ctx.observation.pose.pitch_rad < -1e-3:  # the sweep is over
             return act(Action.LOOK_UP)
-        if s.railing_end is not None:
-            return self._look_past_railing_end(ctx, s.railing_end)
-        assert s.hole_xy is not None
         if s.looked:
             s.looked = False
             if self.stairs.down_stairs_near(ctx.floor_id, s.hole_xy) or len(s.spots) >= c.looks:
@@ -196,58 +141,29 @@ class InspectMode:
         the map cannot tell from the floor), face it and look down; an edge with no way there is
         skipped, and a second such edge ends the inspection."""
         s, c = self.state, self.config
-        step, no_way = self._walk_within(ctx, goal, c.distance_m)
-        if step is not None:
-            return step
-        if no_way:
-            s.spots.append((float(goal[0]), float(goal[1])))
-            s.unreachable += 1
-            if s.unreachable >= 2:
-                return self._done(ctx)
-            return act(Action.TURN_LEFT)
-        return self._face_and_look(ctx, goal, SWEEP)
-
-    def _walk_within(self, ctx: StepContext, goal_xy: NDArray[np.float64], within_m: float) -> tuple[Act | None, bool]:
-        """(one step toward `goal_xy` on the seen map while farther than `within_m`, else None; whether
-        the walk stopped short, more than 0.5 m beyond `within_m`: no way there)."""
-        if math.dist(ctx.xy, goal_xy) <= within_m:
-            return None, False
-        move = self.motion.move_to(ctx, goal_xy, allow_unknown=False)
-        if move.gave_up:
-            self.give_up(ctx)
-        if move.action is not None:
-            return act(move.action), False
-        return None, math.dist(ctx.xy, goal_xy) > within_m + 0.5
-
-    def _face_and_look(self, ctx: StepContext, toward_xy: NDArray[np.float64], sweep: tuple[Action, ...]) -> Act:
-        """Turn toward `toward_xy`; facing it, LOOK_DOWN with `sweep` queued (the spot noted)."""
-        s = self.state
-        bearing = ctx.bearing_rad(toward_xy)
+        if math.dist(ctx.xy, goal) > c.distance_m:
+            move = self.motion.move_to(ctx, goal, allow_unknown=False)
+            if move.gave_up:
+                self.give_up(ctx)
+            if move.action is not None:
+                return act(move.action)
+            if math.dist(ctx.xy, goal) > c.distance_m + 0.5:
+                s.spots.append((float(goal[0]), float(goal[1])))
+                s.unreachable += 1
+                if s.unreachable >= 2:
+                    return self._done(ctx)
+                return act(Action.TURN_LEFT)
+        bearing = ctx.bearing_rad(goal)
         if abs(bearing) > 0.5 * math.radians(self.turn_deg):
             return act(Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT)
-        s.queued = list(sweep)
+        s.queued = list(SWEEP)
         s.spots.append((float(ctx.xy[0]), float(ctx.xy[1])))
         s.looked = True
         return act(Action.LOOK_DOWN)
-
-    def _look_past_railing_end(self, ctx: StepContext, end: RailingEnd) -> Act:
-        """Walk to the end's spot, face back along the fence, look down and sweep two turns either side; once."""
-        s, c = self.state, self.config
-        if s.looked or s.steps >= c.max_steps or s.given_up or ctx.layers is None:
-            return self._done(ctx)
-        step, no_way = self._walk_within(ctx, np.array(end.spot_xy_m), c.railing_spot_reached_m)
-        if step is not None:
-            return step
-        if no_way:
-            return self._done(ctx)
-        return self._face_and_look(ctx, np.array(end.face_xy_m), WIDE_SWEEP)
 
     def _done(self, ctx: StepContext) -> Act:
         s = self.state
         if ctx.layers is not None and ctx.floor_id is not None and s.hole_xy is not None:
             self.holes.mark_inspected(ctx.layers, ctx.floor_id, s.hole_xy)
-        if ctx.floor_id is not None and s.railing_end is not None:
-            self.holes.ledger.railing_ends_looked.setdefault(ctx.floor_id, []).append(s.railing_end.end_xy_m)
         s.hole_xy = self.handoff.hole_xy = None
-        s.railing_end = self.handoff.railing_end = None
         return emit(Event.INSPECTED)

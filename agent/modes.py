@@ -2,7 +2,7 @@
 
 Paper Sec. 3.4 (Fig. 1): EXPLORE (fast/slow thinking), RECOVER (S_rec), REMINISCE (S_rem);
 SPIN, CLIMB, NAVIGATE and DONE are the steps between them; INSPECT (looking down into a
-hole in the floor, or past the end of a railing) is beyond the paper. A mode's `step` returns an action, or an event;
+hole in the floor) is beyond the paper. A mode's `step` returns an action, or an event;
 an event looks `TRANSITIONS` up and the next mode acts in the same step.
 """
 
@@ -34,7 +34,6 @@ class Event(enum.Enum):
     NO_FRONTIERS = "no_frontiers"
     FLOOR_BUDGET_SPENT = "floor_budget_spent"
     DROP_SEEN = "drop_seen"
-    RAILING_END = "railing_end"
     INSPECTED = "inspected"
     RECOVERED = "recovered"
     NEW_FRONTIERS = "new_frontiers"
@@ -55,7 +54,6 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (Mode.EXPLORE, Event.NO_FRONTIERS): Mode.REMINISCE,
     (Mode.EXPLORE, Event.FLOOR_BUDGET_SPENT): Mode.REMINISCE,
     (Mode.EXPLORE, Event.DROP_SEEN): Mode.INSPECT,
-    (Mode.EXPLORE, Event.RAILING_END): Mode.INSPECT,
     (Mode.EXPLORE, Event.STAIRS_REACHED): Mode.CLIMB,  # F_stair, reminiscing off
     (Mode.EXPLORE, Event.EXHAUSTED): Mode.DONE,  # no frontier and no stairs left, reminiscing off
     (Mode.INSPECT, Event.INSPECTED): Mode.EXPLORE,

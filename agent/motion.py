@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from aerrnav.agent.aerr_config import MotionConfig
-from aerrnav.agent.lattice_escape import LatticeSpec, PoseKey, escape_actions, pose_key
 from aerrnav.agent.step_context import StepContext
 from aerrnav.datasets.env import Action, AgentBody
 from aerrnav.mapping3d.layers import FloorLayers
@@ -59,14 +58,6 @@ class MotionState:
     contacts_cleared: int = 0  # times the bump contacts were forgotten for want of any path
     pinches: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # floor -> refused passages (m)
     pinch_masks: dict[int, tuple[int, NDArray[np.bool_]]] = field(default_factory=dict)  # floor -> (drawn, cells)
-    positions_xy: list[tuple[float, float]] = field(default_factory=list)  # every step's position (m), never restarted
-    bump_steps: list[int] = field(default_factory=list)  # episode steps whose forward step was blocked
-    pose_keys: list[PoseKey] = field(default_factory=list)  # every step's pose on the lattice's grid
-    failed_moves: set[PoseKey] = field(default_factory=set)  # poses a forward step was blocked from
-    escape: list[Action] = field(default_factory=list)  # the lattice escape's actions left (`lattice_escape`)
-    escape_retry_step: int = 0  # no new escape plan before this step
-    escape_next_step: int = -1  # the step the plan's next action is for (a plan left aside is dropped)
-    escapes: int = 0  # escape plans made
 
 
 class Motion:
@@ -79,7 +70,6 @@ class Motion:
     # -- what happened -----------------------------------------------------------------------
     def note_position(self, xy: NDArray[np.float64]) -> None:
         self.state.trail_xy.append((float(xy[0]), float(xy[1])))
-        self.state.positions_xy.append(self.state.trail_xy[-1])
 
     def note_action(self, action: Action) -> None:
         self.state.actions.append(action)
@@ -114,12 +104,6 @@ class Motion:
         cancel out. Returns whether the current goal is to be given up."""
         s, obs, layers = self.state, ctx.observation, ctx.layers
         forward = self.last_action() == Action.MOVE_FORWARD
-        escaping = bool(s.escape)
-        s.pose_keys.append(pose_key(ctx.xy, ctx.yaw, self._lattice()))
-        if forward and obs.collided:
-            s.bump_steps.append(ctx.step)
-            s.failed_moves.add(pose_key(ctx.xy, ctx.yaw, self._lattice()))
-            s.escape.clear()  # the plan ran into what the map does not show: plan again, around it
         if forward and not obs.collided:
             s.bumped_headings.clear()
             if s.bump_xy is None or math.dist(s.bump_xy, ctx.xy) > self.config.bump_area_m:
@@ -128,9 +112,8 @@ class Motion:
         if forward and obs.collided and layers is not None and side_steps:
             ahead = self.body.radius_m + 0.5 * layers.frame.cell_m
             layers.add_contact(ctx.xy + ahead * np.array([math.cos(ctx.yaw), math.sin(ctx.yaw)]))
-            if not escaping:
-                gave_up = self.begin_side_step(ctx)
-        if side_steps and not s.side_steps and not escaping and self.turning_in_place():
+            gave_up = self.begin_side_step(ctx)
+        if side_steps and not s.side_steps and self.turning_in_place():
             # Turns that cancel out with no step forward: the goal cannot be approached from here.
             self.begin_side_step(ctx)
             gave_up = True
@@ -150,8 +133,6 @@ class Motion:
         layers = ctx.layers
         if layers is None:
             return Move(None)
-        if (escape := self._escape_step(ctx, layers, goal_xy)) is not None:
-            return Move(escape)
         path = self._plan(ctx, layers, goal_xy, allow_unknown, stairs)
         if path is None:
             return Move(None)
@@ -176,44 +157,6 @@ class Motion:
                 self.state.side_steps.clear()
             return Move(first, gave_up)
         return Move(decision.action)
-
-    def _lattice(self) -> LatticeSpec:
-        return LatticeSpec(step_m=self.body.forward_step_m, turn_rad=math.radians(self.body.turn_angle_deg))
-
-    def confined(self, step: int) -> bool:
-        """`MotionConfig.lattice_escape`'s test: the last `confine_window_steps` positions lie within
-        `confine_radius_m` of their mean, and either `confine_min_bumps` of those steps were blocked
-        or one pose came back `confine_pose_repeats` times (a loop of side-steps and re-aims)."""
-        c, s = self.config, self.state
-        window = c.confine_window_steps
-        if len(s.positions_xy) < window:
-            return False
-        recent = np.array(s.positions_xy[-window:])
-        if np.linalg.norm(recent - recent.mean(axis=0), axis=1).max() > c.confine_radius_m:
-            return False
-        if sum(b > step - window for b in s.bump_steps) >= c.confine_min_bumps:
-            return True
-        poses = s.pose_keys[-window:]
-        return bool(poses) and max(poses.count(p) for p in set(poses)) >= c.confine_pose_repeats
-
-    def _escape_step(self, ctx: StepContext, layers: FloorLayers, goal_xy: NDArray[np.float64]) -> Action | None:
-        """The next action of the lattice escape toward `goal_xy`: the plan in progress, or a new one
-        once confined (a failed search waits `confine_window_steps`); None otherwise."""
-        c, s = self.config, self.state
-        if not c.lattice_escape:
-            return None
-        if s.escape and ctx.step != s.escape_next_step:
-            s.escape.clear()
-        if not s.escape and ctx.step >= s.escape_retry_step and self.confined(ctx.step):
-            plan = escape_actions(layers.blocked, layers.frame, ctx.xy, ctx.yaw, np.asarray(goal_xy, float),
-                                  s.failed_moves, self._lattice())
-            s.escape_retry_step = ctx.step + c.confine_window_steps
-            if plan:
-                log.info("step %d: confined; a %d-action way out planned", ctx.step, len(plan))
-                s.escape, s.escapes, s.path = plan, s.escapes + 1, None
-                s.side_steps.clear()
-        s.escape_next_step = ctx.step + 1
-        return s.escape.pop(0) if s.escape else None
 
     def _plan(self, ctx: StepContext, layers: FloorLayers, goal_xy: NDArray[np.float64], allow_unknown: bool,
               stairs: bool) -> NDArray[np.float64] | None:

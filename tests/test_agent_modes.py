@@ -555,21 +555,6 @@ def test_inspection_can_be_switched_off(world) -> None:
     assert off.hole_to_inspect(ctx) is None
 
 
-def test_a_railing_end_to_look_past_sends_explore_to_inspect(world, monkeypatch) -> None:
-    from aerrnav.agent.railing_ends import RailingEnd
-
-    agent, obs = warmed_agent(world, steps=14)
-    ctx = context(agent, obs)
-    explore, inspect = agent.parts.modes[Mode.EXPLORE], agent.parts.modes[Mode.INSPECT]
-    end = RailingEnd((2.0, 2.0), (2.0, 1.1), (2.0, 2.1))
-    monkeypatch.setattr(explore.holes, "railing_end_to_inspect", lambda ctx: end)
-    assert explore.step(ctx) == emit(Event.RAILING_END)
-    assert agent.parts.handoff.railing_end == end
-    inspect.enter(ctx)
-    assert inspect.state.railing_end == end and inspect.state.hole_xy is None
-    _covers(Mode.EXPLORE, Event.RAILING_END)
-
-
 def test_navigate_reached_or_rejected(world) -> None:
     agent, obs = warmed_agent(world)
     ctx = context(agent, obs)
