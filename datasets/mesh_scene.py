@@ -11,8 +11,8 @@ The mesh file gives geometry and colour; the semantics come from, in order of pr
    `<X>.semantic.glb` beside it (they stay 0 without one);
 3. MP3D layout (`datasets/mp3d_house.py`): `<X>.house` beside the mesh gives floors (its
    levels), rooms (its regions, with room types), doors (its portals) and instances (its
-   objects, mpcat40 categories); per-triangle ids come from the `object_id` of the faces of `<X>_semantic.ply`
-   beside it (they stay 0 without one);
+   objects, mpcat40 categories); per-triangle ids come from the `object_id` of the faces of
+   `<X>_semantic.ply` beside it (they stay 0 without one);
 4. nothing: all triangles unlabelled (id 0), no rooms, floors, stairs or doors.
 
 Frames: the returned vertices are in the world frame (z up, metres). glTF files are y up by

@@ -35,6 +35,8 @@ What becomes of them (`mp3d_semantics`):
   names are those of MP3D ObjectNav's 21 categories ("chest_of_drawers", "tv_monitor", ...),
   through `hm3d_semantics.project_category`; its floor is its region's (else the floor under
   its box), its room its region;
+- portals (where two regions meet: door openings and open-plan boundaries alike) -> `Door`s
+  between their two rooms (`datasets/mp3d_portals.py`);
 - `X_semantic.ply` (binary or ASCII PLY, `property int object_id` per face, as Habitat writes
   it) -> per-triangle instance ids, moved onto the render mesh's triangles by
   `hm3d_semantics.transfer_triangle_ids`. Open3D's PLY reader drops custom face properties,
@@ -134,7 +136,7 @@ class HousePortal:
 
 @dataclass
 class House:
-    """The records of a `.house` file that give floors, rooms and objects, by index."""
+    """The records of a `.house` file that give floors, rooms, doors and objects, by index."""
 
     path: Path
     name: str
