@@ -70,6 +70,13 @@ class StairConfig(BaseModel):
                     "Its place must show no surface at the floor's or the next tread's level (a seat before a "
                     "backrest does).",
     )
+    axis_from_tread_edges: bool = Field(
+        default=True,
+        description="Place an end's entry on the line square to the treads' long sides, through the middle of "
+                    "what the treads cover across the flight, not on a line through their centroids: addresses "
+                    "a run seen only from its foot, whose first treads, seen in part, tilt a centroid line and "
+                    "put the entry across the run (U flights: 0.4–0.56 m off).",
+    )
     max_rise_std_m: float = Field(default=0.035, ge=0, description="Largest spread of the risers (m).")
     tread_gap_m: float = Field(default=0.06, gt=0, description="Heights further apart than this are different treads (m).")
     min_cells_per_tread: int = Field(default=3, ge=1, description="Cells a tread needs to count.")
@@ -306,8 +313,9 @@ def _test_region(surfaces: SurfaceGrid, cells_ij: NDArray[np.int64], heights_m: 
         return None
     # The end treads share their height with what borders the flight (wall tops beside the
     # stairwell, a low shelf at the foot): place the ends from the next-inner tread instead.
-    first, d_bottom = _end_anchor(centroids, long_moves, run)
-    last, d_top = _end_anchor(centroids[::-1], long_moves[::-1], run)
+    cells_xy = [xy[t] for t in treads] if config.axis_from_tread_edges else None
+    first, d_bottom = _end_anchor(centroids, long_moves, run, cells_xy)
+    last, d_top = _end_anchor(centroids[::-1], long_moves[::-1], run, cells_xy[::-1] if cells_xy else None)
     d_top = -d_top
     missing_xy = first - 1.5 * run * d_bottom  # the far half of the missing tread: clear of the next one's nosing
     if bottom_steps == 2 and lower is not None and (
@@ -389,14 +397,20 @@ def _trim_end_treads(treads: list[NDArray[np.int64]], xy: NDArray[np.float64],
     return [t for t in out if t.size >= config.min_cells_per_tread]
 
 
-def _end_anchor(centroids: NDArray[np.float64], long_moves: NDArray[np.bool_],
-                run_m: float, max_treads: int = 6) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _end_anchor(centroids: NDArray[np.float64], long_moves: NDArray[np.bool_], run_m: float,
+                cells_xy: list[NDArray[np.float64]] | None = None,
+                max_treads: int = 6) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Centre of the first tread and the walking direction there, from the treads after it.
 
     A line is fitted (principal axis) through the centroids of treads 1… up to the first
     landing; the first tread is put one run before tread 1 on it. Partly seen treads and
     what borders the flight move single centroids; the fit averages that out. With fewer
     than two such treads the first tread's own centroid is used.
+
+    With the treads' cells (`StairConfig.axis_from_tread_edges`), the direction is square to
+    the treads' long sides instead (the mean long axis of treads 0… up to the landing), and
+    the line runs through the middle of what those treads cover across the flight: a tread
+    seen in part keeps its edges' direction, while its centroid moves.
     """
     n = 1
     while n < min(len(centroids) - 1, max_treads) and not long_moves[n]:
@@ -407,8 +421,32 @@ def _end_anchor(centroids: NDArray[np.float64], long_moves: NDArray[np.bool_],
     mean = inner.mean(axis=0)
     _, _, vt = np.linalg.svd(inner - mean)
     direction = vt[0] if np.dot(vt[0], inner[-1] - inner[0]) > 0 else -vt[0]
+    if cells_xy is not None:
+        mean, direction = _axis_from_edges(cells_xy[: n + 1], direction, mean)
     along = (inner[0] - mean) @ direction
     return mean + (along - run_m) * direction, direction
+
+
+def _axis_from_edges(treads_xy: list[NDArray[np.float64]], direction: NDArray[np.float64],
+                     mean: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(a point on the run's centre line, its walking direction) from the long sides of the run's
+    treads (cells world xy, m); `direction` only orients the result, `mean` is its along-run origin."""
+    axes: list[NDArray[np.float64]] = []
+    for cells in treads_xy:
+        if len(cells) < 3:
+            continue
+        _, spread, vt = np.linalg.svd(cells - cells.mean(axis=0), full_matrices=False)
+        if spread[0] > 1.5 * spread[1]:  # a strip: its long side is the tread's edge
+            axes.append(vt[0] if np.dot(vt[0], axes[0] if axes else vt[0]) >= 0 else -vt[0])
+    if not axes:
+        return mean, direction
+    across = _unit(np.mean(axes, axis=0))
+    walk = np.array([across[1], -across[0]])
+    walk = walk if np.dot(walk, direction) >= 0 else -walk
+    side = np.array([-walk[1], walk[0]])
+    offsets = np.concatenate([cells @ side for cells in treads_xy])
+    lateral = 0.5 * (offsets.min() + offsets.max())
+    return mean + (lateral - mean @ side) * side, walk
 
 
 def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
