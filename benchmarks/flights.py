@@ -78,17 +78,19 @@ def on_a_floor(scene, foot_z_m: float) -> bool:
     return any(abs(foot_z_m - f.z_m) <= ON_FLOOR_M for f in scene.floors)
 
 
-def survey_and_map(seed: int, survey_steps: int, off_flight_frames: bool = False) -> dict[str, Any]:
+def survey_and_map(seed: int, survey_steps: int, off_flight_frames: bool = False,
+                   axis_from_tread_edges: bool = False) -> dict[str, Any]:
     """Survey one house, map it (with `off_flight_frames`, only the frames standing on a floor), and
     score its staircases before and after joining flights."""
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.simulator import SimConfig
     from aerrnav.datasets.survey import SurveyConfig, record_survey
-    from aerrnav.mapping3d.mapper import Mapper
+    from aerrnav.mapping3d.mapper import Mapper, MapperConfig
+    from aerrnav.mapping3d.stairs import StairConfig
 
     logging.getLogger("aerrnav").setLevel(logging.WARNING)
     scene = generate_house(seed, HouseConfig(n_floors=(2, 3)))
-    mapper = Mapper()
+    mapper = Mapper(MapperConfig(stairs=StairConfig(axis_from_tread_edges=axis_from_tread_edges)))
     t0, frames, dropped = time.perf_counter(), 0, 0
     for obs in record_survey(scene, SimConfig(width_px=320, height_px=240), SurveyConfig(max_steps=survey_steps, seed=seed),
                              seed):
@@ -125,6 +127,8 @@ def main() -> None:
     parser.add_argument("--houses", type=int, default=8, help="Houses surveyed.")
     parser.add_argument("--survey-steps", type=int, default=2000, help="Step budget of each survey.")
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
+    parser.add_argument("--axis-from-tread-edges", action="store_true",
+                        help="StairConfig.axis_from_tread_edges: entries on the line square to the treads' long sides.")
     parser.add_argument("--off-flight-frames", action="store_true",
                         help="Map only the frames standing on a floor level: flights seen from both floors, never walked.")
     args = parser.parse_args()
@@ -132,7 +136,7 @@ def main() -> None:
     seeds = [args.seed + k for k in range(args.houses)]
     with ProcessPoolExecutor(args.workers) as pool:
         houses = list(pool.map(survey_and_map, seeds, [args.survey_steps] * len(seeds),
-                               [args.off_flight_frames] * len(seeds)))
+                               [args.off_flight_frames] * len(seeds), [args.axis_from_tread_edges] * len(seeds)))
     for h in houses:
         for f in h["flights"]:
             b, a = f["before"], f["after"]
@@ -143,7 +147,8 @@ def main() -> None:
               f"{h['detections_before']} -> {h['detections_after']} detections ({h['parts_joined']} joined), {h['wall_s']} s")
     before, after = summarise(houses, "before"), summarise(houses, "after")
     figures: dict[str, Any] = {
-        "houses": len(houses), "off_flight_frames": args.off_flight_frames, "staircases": sum(len(h["flights"]) for h in houses),
+        "houses": len(houses), "off_flight_frames": args.off_flight_frames,
+        "axis_from_tread_edges": args.axis_from_tread_edges, "staircases": sum(len(h["flights"]) for h in houses),
         "floor_count_accuracy": float(np.mean([h["floors_found"] == h["floors_true"] for h in houses])),
         "parts_joined": sum(int(h["parts_joined"]) for h in houses),
         "before": before, "after": after,

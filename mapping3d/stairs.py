@@ -71,11 +71,12 @@ class StairConfig(BaseModel):
                     "backrest does).",
     )
     axis_from_tread_edges: bool = Field(
-        default=True,
+        default=False,
         description="Place an end's entry on the line square to the treads' long sides, through the middle of "
                     "what the treads cover across the flight, not on a line through their centroids: addresses "
                     "a run seen only from its foot, whose first treads, seen in part, tilt a centroid line and "
-                    "put the entry across the run (U flights: 0.4–0.56 m off).",
+                    "put the entry across the run (U flights: 0.4–0.56 m off). Off by default: the agent's "
+                    "test split lost 2 episodes net with it (docs/BENCHMARKS.md, session 23).",
     )
     max_rise_std_m: float = Field(default=0.035, ge=0, description="Largest spread of the risers (m).")
     tread_gap_m: float = Field(default=0.06, gt=0, description="Heights further apart than this are different treads (m).")
