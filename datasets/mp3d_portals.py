@@ -60,16 +60,14 @@ def house_doors(portals: Iterable[HousePortal], rooms: list[Room], house_path: P
     """One door per portal between two rooms (module docstring), in portal order; `rooms` are the
     house's (`mp3d_house.house_rooms`, junk regions already left out)."""
     by_id = {room.room_id: room for room in rooms}
-    doors, skipped, total = [], 0, 0
-    for portal in sorted(portals, key=lambda p: p.index):
-        total += 1
+    ordered = sorted(portals, key=lambda p: p.index)
+    doors = []
+    for portal in ordered:
         first, second = by_id.get(portal.region0), by_id.get(portal.region1)
         door = portal_door(portal, first, second) if first is not None and second is not None else None
-        if door is None:
-            skipped += 1
-            continue
-        doors.append(door)
-    if skipped:
+        if door is not None:
+            doors.append(door)
+    if len(doors) < len(ordered):
         log.info("%s: %d of %d portals are no door between two rooms (a side missing or junk, or no opening)",
-                 house_path, skipped, total)
+                 house_path, len(ordered) - len(doors), len(ordered))
     return doors
