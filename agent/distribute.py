@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from aerrnav.agent.scene_group import (
@@ -39,10 +39,12 @@ def serial_outputs(groups: list[SceneGroup]) -> Iterator[EpisodeOutput]:
         yield from run_scene_group(group)
 
 
-def local_pool_outputs(groups: list[SceneGroup], workers: int) -> Iterator[GroupOutputs]:
-    """Groups on `workers` spawned local processes, as each finishes."""
+def local_pool_outputs(groups: list[SceneGroup], workers: int,
+                       initializer: Callable[[], None] = single_threaded_worker) -> Iterator[GroupOutputs]:
+    """Groups on `workers` spawned local processes, as each finishes; `initializer` (a function of
+    agent/worker_env.py) sets each worker's threads before its libraries load."""
     spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=spawn, initializer=single_threaded_worker) as pool:
+    with ProcessPoolExecutor(workers, mp_context=spawn, initializer=initializer) as pool:
         futures = {pool.submit(run_scene_group_list, g): g for g in groups}
         for future in as_completed(futures):
             group = futures[future]

@@ -16,3 +16,12 @@ def single_threaded_worker() -> None:
     own only oversubscribe the cores."""
     for name in THREAD_VARIABLES:
         os.environ[name] = "1"
+
+
+def one_core_worker() -> None:
+    """A single-threaded worker confined to one core (the first it may run on). Thread pools that no
+    environment variable sizes (Open3D's TBB, Embree's raycasting) size themselves by the cores a
+    process may use, so this is what each of N workers gets on N cores."""
+    single_threaded_worker()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})

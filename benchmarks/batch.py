@@ -5,11 +5,14 @@ stress run in which every requested episode must end as a row.
     .venv/bin/python benchmarks/batch.py --seed 900 --stress 500    # + 500 randomized episodes, broken ones included
 
 Throughput: generated houses of 2–3 floors, the full AERR agent at 320x240 (the agent
-benchmark's camera), the same episodes four times: on one spawned single-threaded worker
-process (`one_process`, what each of two workers is), with `run_batch`'s one worker (serial,
+benchmark's camera), the same episodes five times: on one spawned single-threaded worker
+process (`one_process`, what each of two workers is), on the same confined to one core
+(`one_core`: the libraries' own thread pools, which no variable sizes, get one core, as each of
+N workers gets on N cores), with `run_batch`'s one worker (serial,
 in this process, its libraries free to use more threads), with `--workers 2` local processes,
-and as Ray tasks on a local Ray instance (`--ray local`). Figures: episodes per hour of each
-and the ratios of two workers and Ray to both kinds of one worker; whether the four runs'
+and as Ray tasks on a local Ray instance (`--ray local`). Figures: episodes per hour of each,
+the cores each run kept busy on average (CPU seconds / wall seconds), and the ratios of two
+workers and Ray to the three kinds of one worker; whether the five runs'
 rows are identical (they must be). Stress: `--stress N` episodes over
 random houses of 1–3 floors with short step budgets, about a tenth of them broken on purpose
 (a start outside the house, a NaN start, a missing scene, a corrupt scene file) run on 2
@@ -24,7 +27,9 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import random
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -60,17 +65,24 @@ def rows_of(out: Path) -> dict[str, str]:
     return {json.loads(line)["episode_id"]: line for line in (out / RESULTS_FILE).read_text().splitlines()}
 
 
-def one_worker_process(episodes: list, root: Path, config) -> tuple[float, dict[str, str]]:
+def one_worker_process(episodes: list, root: Path, config, one_core: bool = False) -> tuple[float, dict[str, str]]:
     """The scene groups on one spawned single-threaded worker process (what each of the two workers
-    is): its time (s) and rows, as `run_batch` writes them."""
-    from aerrnav.agent import distribute
+    is), confined to one core if `one_core`: its time (s) and rows, as `run_batch` writes them."""
+    from aerrnav.agent import distribute, worker_env
     from aerrnav.agent.batch import _json_line, scene_groups
 
+    initializer = worker_env.one_core_worker if one_core else worker_env.single_threaded_worker
     t0 = time.perf_counter()
     groups = scene_groups(episodes, root / "scenes", config, False)
-    outputs = [o for _, group_outputs in distribute.local_pool_outputs(groups, 1) for o in group_outputs]
+    outputs = [o for _, group_outputs in distribute.local_pool_outputs(groups, 1, initializer) for o in group_outputs]
     seconds = time.perf_counter() - t0
     return seconds, {o.result.episode_id: _json_line(o.result) for o in outputs}
+
+
+def cpu_s() -> float:
+    """CPU seconds used so far by this process and its finished child processes (Ray's are not its own)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def throughput(args: argparse.Namespace, root: Path) -> dict:
@@ -80,23 +92,32 @@ def throughput(args: argparse.Namespace, root: Path) -> dict:
     sim = SimConfig(width_px=320, height_px=240)
     episodes = make_world(root, args.seed, args.houses, args.episodes, (2, 3), sim)
     config = RunConfig(agent="aerr", sim=sim)
-    backends = {"one_worker": {}, "two_workers": {"workers": 2}, "ray": {"ray_address": "local"}}
+    backends: dict[str, dict] = {"one_worker": {}, "two_workers": {"workers": 2}, "ray": {"ray_address": "local"}}
     seconds: dict[str, float] = {}
+    cores_used: dict[str, float] = {}
     rows: dict[str, dict[str, str]] = {}
-    seconds["one_process"], rows["one_process"] = one_worker_process(episodes, root, config)
-    for name, backend in backends.items():
-        seconds[name], _ = timed_run(episodes, root, root / name, config, **backend)
-        rows[name] = rows_of(root / name)
+    for name in ("one_process", "one_core", *backends):
+        cpu0 = cpu_s()
+        if name in backends:
+            seconds[name], _ = timed_run(episodes, root, root / name, config, **backends[name])
+            rows[name] = rows_of(root / name)
+        else:
+            seconds[name], rows[name] = one_worker_process(episodes, root, config, one_core=name == "one_core")
+        cores_used[name] = (cpu_s() - cpu0) / seconds[name]
     per_hour = {name: 3600 * len(episodes) / s for name, s in seconds.items()}
     for name, s in seconds.items():
-        print(f"{name:12s} {len(episodes)} episodes in {s:7.1f} s: {per_hour[name]:7.1f} episodes/h")
-    identical = rows["one_process"] == rows["one_worker"] == rows["two_workers"] == rows["ray"]
+        cores = "" if name == "ray" else f", {cores_used[name]:.2f} cores busy on average"
+        print(f"{name:12s} {len(episodes)} episodes in {s:7.1f} s: {per_hour[name]:7.1f} episodes/h{cores}")
+    identical = all(rows[name] == rows["one_process"] for name in rows)
     ratios = {f"{name}_vs_{base}": per_hour[name] / per_hour[base]
-              for name in ("two_workers", "ray") for base in ("one_worker", "one_process")}
+              for name in ("two_workers", "ray") for base in ("one_worker", "one_process", "one_core")}
     print(f"two workers / one: {ratios['two_workers_vs_one_worker']:.2f}x (/ one worker process: "
-          f"{ratios['two_workers_vs_one_process']:.2f}x); Ray / one: {ratios['ray_vs_one_worker']:.2f}x "
-          f"({ratios['ray_vs_one_process']:.2f}x); rows identical: {identical}")
-    return {"episodes": len(episodes), **{f"{k}_episodes_per_hour": round(v, 1) for k, v in per_hour.items()},
+          f"{ratios['two_workers_vs_one_process']:.2f}x, / one worker on one core: "
+          f"{ratios['two_workers_vs_one_core']:.2f}x); Ray / one: {ratios['ray_vs_one_worker']:.2f}x "
+          f"({ratios['ray_vs_one_process']:.2f}x, {ratios['ray_vs_one_core']:.2f}x); rows identical: {identical}")
+    return {"episodes": len(episodes), "cpu_count": os.cpu_count(),
+            **{f"{k}_episodes_per_hour": round(v, 1) for k, v in per_hour.items()},
+            **{f"{k}_cores_busy": round(v, 2) for k, v in cores_used.items() if k != "ray"},
             **{k: round(v, 3) for k, v in ratios.items()}, "rows_identical": identical}
 
 

@@ -132,3 +132,18 @@ def test_the_worker_initializer_loads_no_numerical_library() -> None:
     code = "import sys, aerrnav.agent.worker_env; print(sorted({'numpy', 'open3d', 'scipy'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="needs os.sched_getaffinity (Linux)")
+def test_a_one_core_worker_runs_on_one_thread_and_one_core() -> None:
+    """The benchmark's one-core reference: a spawned worker single-threaded and confined to one core."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from aerrnav.agent import worker_env
+
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=spawn, initializer=worker_env.one_core_worker) as pool:
+        # module-level functions only: the spawned worker unpickles them by name
+        assert pool.submit(os.getenv, "OMP_NUM_THREADS").result() == "1"
+        assert len(pool.submit(os.sched_getaffinity, 0).result()) == 1
