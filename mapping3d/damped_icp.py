@@ -186,11 +186,12 @@ def plane_jacobian(q: FloatArray, n: FloatArray) -> FloatArray:
 
 def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: FloatArray,
                           damping: float = 1e-3, iterations: int = 15, outlier_m: float = 0.1,
-                          T_anchor: FloatArray | None = None) -> tuple[FloatArray, int]:
+                          T_anchor: FloatArray | None = None, tolerance: float = 1e-6) -> tuple[FloatArray, int]:
     """T_prev_cur aligning `points_cur` (N, 3, current camera) onto the previous frame `target` by
     point-to-plane Gauss-Newton from `T_start`, each step damped by `damping` x (inliers) towards
     `T_anchor` (default `T_start`: a motion the depth leaves free ends at the anchor); and the last
-    step's inlier count. Pairs farther than `outlier_m` along the normal are not used."""
+    step's inlier count. Pairs farther than `outlier_m` along the normal are not used; the
+    iterations stop once a step moves no twist component more than `tolerance` (m, rad)."""
     T = np.array(T_start, dtype=float)
     anchor_inv = np.linalg.inv(T if T_anchor is None else np.asarray(T_anchor, dtype=float))
     inliers = 0
@@ -206,7 +207,7 @@ def damped_point_to_plane(points_cur: FloatArray, target: PlaneTarget, T_start: 
         g = J.T @ residual[use] + lam * xi_from_anchor
         step = -np.asarray(np.linalg.solve(H, g), dtype=np.float64)
         T = se3_exp(step) @ T
-        if np.abs(step).max() < 1e-6:
+        if np.abs(step).max() < tolerance:
             break
     return T, inliers
 
@@ -232,14 +233,15 @@ def anchor_step(points_cur: FloatArray, target: PlaneTarget, T: FloatArray, T_an
 
 def damped_align(current: DepthLevels, previous: DepthLevels, T_start: FloatArray,
                  schedule: tuple[tuple[int, float, int], ...], damping: float,
-                 T_anchor: FloatArray | None = None) -> FloatArray:
+                 T_anchor: FloatArray | None = None, tolerance: float = 1e-6) -> FloatArray:
     """T_prev_cur by `damped_point_to_plane` of `current` onto `previous` from `T_start`, level
     by level of `schedule` ((shrink px, outlier distance m, iterations), coarse first), each
-    level starting where the one before ended; damped towards `T_anchor`, or each level's start."""
+    level starting where the one before ended; damped towards `T_anchor`, or each level's start;
+    each level stops at `tolerance` (m, rad)."""
     T = np.asarray(T_start, dtype=float)
     for shrink_px, outlier_m, iterations in schedule:
         T, _ = damped_point_to_plane(current.points(shrink_px), previous.target(shrink_px), T, damping, iterations,
-                                     outlier_m, T_anchor)
+                                     outlier_m, T_anchor, tolerance)
     return T
 
 

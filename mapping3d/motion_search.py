@@ -129,8 +129,9 @@ def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours
     0.996 against 0.997 of those inside)."""
     if len(points_cur) == 0:
         return np.zeros(len(T_prev_cur))
-    KR = K @ T_prev_cur[:, :3, :3]  # (M, 3, 3); K's last row is (0, 0, 1), so row 2 of a pixel is z
-    pixels = np.matmul(KR, points_cur.T) + (T_prev_cur[:, :3, 3] @ K.T)[:, :, None]  # (M, 3, N)
+    KR = (K @ T_prev_cur[:, :3, :3]).astype(np.float32)  # (M, 3, 3); K's last row is (0, 0, 1): row 2 is z
+    # float32: pixel positions to ~1e-4 px at 320 px, and half the memory traffic of the (M, 3, N) products
+    pixels = np.matmul(KR, points_cur.T.astype(np.float32)) + (T_prev_cur[:, :3, 3] @ K.T).astype(np.float32)[:, :, None]
     z = pixels[:, 2]
     in_front = z > 1e-3
     z_safe = np.where(in_front, z, 1.0)
@@ -153,9 +154,13 @@ def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours
 
 def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floating], rgb_cur: NDArray[np.uint8],
                    depth_cur_m: NDArray[np.floating], K: FloatArray, config: MotionSearchConfig,
-                   extra_candidates: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+                   extra_candidates: FloatArray | None = None,
+                   extra_tie_score: float = 0.0) -> tuple[FloatArray, FloatArray]:
     """Every T_prev_cur of the grid (plus `extra_candidates`, (E, 4, 4), such as the last motion),
-    best first, (M, 4, 4), and their scores (M,); all score 0 when the current frame has no depth."""
+    best first, (M, 4, 4), and their scores (M,); all score 0 when the current frame has no depth.
+    An extra candidate ranks ahead of grid motions that score less than `extra_tie_score` above it
+    (fraction of points; the scores returned are unchanged): in a bare room whose walls look alike
+    under many motions, a wrong one can score a few percent of the points above the true one."""
     depth_prev, colour_prev, K_prev = shrink_rgbd(rgb_prev, depth_prev_m, K, config.previous_shrink_px)
     depth_cur, colour_cur, K_small = shrink_rgbd(rgb_cur, depth_cur_m, K, config.shrink_px)
     points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_small, config.max_points)
@@ -166,10 +171,12 @@ def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floatin
     if n_pitch > 0:
         pitch_deg = config.yaw_step_deg * np.concatenate([np.arange(-n_pitch, 0), np.arange(1, n_pitch + 1)])
         candidates = np.concatenate([candidates, tilt_motions(pitch_deg)])
-    if extra_candidates is not None:
-        candidates = np.concatenate([np.asarray(extra_candidates, dtype=float).reshape(-1, 4, 4), candidates])
+    extras = np.zeros((0, 4, 4)) if extra_candidates is None else np.asarray(extra_candidates, dtype=float).reshape(-1, 4, 4)
+    candidates = np.concatenate([extras, candidates])
     scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_prev, config)
-    order = np.argsort(-scores, kind="stable")
+    bonus = np.zeros(len(candidates))
+    bonus[:len(extras)] = extra_tie_score  # the extras come first among the candidates
+    order = np.argsort(-(scores + bonus), kind="stable")
     return candidates[order], scores[order]
 
 

@@ -3,6 +3,7 @@ point-to-plane, damped_icp.py, or Open3D's tensor RGB-D odometry).
 
 Per frame (`RgbdOdometry.register`):
 
+    depth = bilateral_inverse_depth(depth)                              # with `depth_filter_px` (on)
     ranked = ranked_motions(previous frame, this frame)                # coarse search (or constant velocity / identity)
     guesses = distinct_hypotheses(ranked) + the best distinct step      # `hypotheses` turns, `step_hypotheses` steps
     refined = [dense_solve(cur -> prev, from g) for g in guesses]       # damped_align (4 px, 2 px) or Open3D's
@@ -17,11 +18,13 @@ land on a pixel of the previous frame with matching depth and colour, at the pre
 full resolution: on a shrunk previous frame "no motion" is favoured, because only it maps
 pixels exactly onto pixel centres while any other motion resamples the edges. Candidates
 within `prior_tie_score` of the best are tied, and the tie goes to the one nearest the robot
-motion prior (`motion_prior`). An optional last step (`anchor_to_prior`; off by default: with it
-and the damped solver noisy depth drifted 4 m) settles what neither the check nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
+motion prior (`motion_prior`). The last step (`anchor_to_prior`) settles what neither the check
+nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
 (the kept rotation, the prior's translation, level in the world with `prior_level`), so a
 translation the depth leaves free (along a corridor, along a wall filling the view, up a
-wall) ends at the prior's and one it fixes comes from the depth.
+wall) ends at the prior's and one it fixes comes from the depth. Each frame's depth is first
+bilateral-filtered on inverse depth (`depth_filter_px`, depth_filter.py): a sensor's noise
+and disparity steps would otherwise turn the normals the damped solves read.
 
 Frames. Open3D's odometry works in the camera frame of frames.py (OpenCV: x right, y down,
 z forward) and returns `source_to_target`, the transform taking source-camera points into the
@@ -42,7 +45,8 @@ import logging
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from aerrnav.mapping3d.damped_icp import DepthLevels, anchor_step, damped_align
+from aerrnav.mapping3d.damped_icp import DepthLevels, anchor_step, damped_align, so3_exp, so3_log
+from aerrnav.mapping3d.depth_filter import bilateral_inverse_depth
 from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
     distinct_hypotheses,
@@ -52,7 +56,6 @@ from aerrnav.mapping3d.motion_search import (
     sample_points,
     shrink_rgbd,
 )
-from aerrnav.mapping3d.trajectory import rotation_angle_deg
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -76,15 +79,17 @@ class RgbdOdometryConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     dense_solver: DenseSolver = Field(
-        default="open3d",
-        description="The dense solve from each guess: Open3D's multi-scale RGB-D odometry (`method`, "
-                    "`iterations`), or damped point-to-plane on the depth (damped_icp.py, `damped_schedule`). "
-                    "Damped is the better on clean depth (with anchor_to_prior: 0.114 m ATE against 0.502 m on the "
-                    "seed-3 2-floor survey) and breaks down on noisy depth (4.42 m against 1.105 m).")
+        default="damped",
+        description="The dense solve from each guess: damped point-to-plane on the depth (damped_icp.py, "
+                    "`damped_schedule`), or Open3D's multi-scale RGB-D odometry (`method`, `iterations`). "
+                    "docs/BENCHMARKS.md (issue 19) compares them.")
     damped_schedule: tuple[tuple[int, float, int], ...] = Field(
         default=((4, 0.25, 8), (2, 0.07, 8)),
         description="The damped solver's levels, coarse first: (every n-th pixel (px), pairs farther apart "
                     "along the normal are outliers (m), iterations (count)).")
+    damped_tolerance: float = Field(
+        default=1e-3, gt=0, description="The damped solves stop once a step moves no twist component more than "
+                                        "this (m, rad).")
     normal_step_px: int = Field(
         default=1, ge=1,
         description="The damped solves' normals come from neighbours this many pixels apart at each level (px; "
@@ -97,22 +102,37 @@ class RgbdOdometryConfig(BaseModel):
         description="Where the dense solver starts: the coarse motion search (motion_search.py, the last "
                     "motion among its candidates), the last motion, or no motion.")
     search: MotionSearchConfig = Field(
-        default_factory=lambda: MotionSearchConfig(max_pitch_deg=45.0),
-        description="Coarse motion search (with tilts in place: a recording may look up and down).")
+        default_factory=lambda: MotionSearchConfig(max_pitch_deg=45.0, max_points=400),
+        description="Coarse motion search (with tilts in place: a recording may look up and down; 400 points "
+                    "scored, as accurate as 600 on the surveys of docs/BENCHMARKS.md, issue 19).")
     max_depth_m: float = Field(default=5.0, gt=0, description="Depth beyond this is ignored (m).")
+    depth_filter_px: int = Field(
+        default=7, ge=0,
+        description="Diameter of the bilateral filter run on each frame's inverse depth before everything else "
+                    "(depth_filter.py; px, 0: off). It addresses sensor depth noise and disparity quantisation, "
+                    "which turn the normals point-to-plane reads.")
+    depth_filter_sigma_inverse_per_m: float = Field(
+        default=0.02, gt=0, description="The filter's range sigma on inverse depth (1/m).")
+    depth_filter_sigma_space_px: float = Field(default=3.0, gt=0, description="The filter's spatial sigma (px).")
     iterations: tuple[int, int, int] = Field(
         default=(10, 5, 3), description="Gauss-Newton iterations per pyramid level, finest first (count).")
     depth_outlier_m: float = Field(
         default=0.07, gt=0, description="Correspondences farther apart in depth are outliers (m).")
     depth_huber_m: float = Field(default=0.05, gt=0, description="Huber width of the depth residual (m).")
     intensity_huber: float = Field(default=0.1, gt=0, description="Huber width of the intensity residual ([0, 1]).")
+    search_tie_score: float = Field(
+        default=0.05, ge=0,
+        description="The last motion and the prior's candidates rank ahead of search motions scoring less than this "
+                    "above them (fraction of points; motion_search.ranked_motions). It addresses bare rooms whose "
+                    "walls look alike under many motions, where a wrong turn can outscore the true one by a few "
+                    "percent of the points.")
     check_shrink_px: int | None = Field(
         default=1, ge=1,
         description="Check of the refined motions on every n-th pixel of the previous frame (None: off, the "
                     "first guess's is kept): the dense solve's translation is kept only where the images agree "
                     "better with it than with the search's, the last motion's or the prior's (px). 1: full "
                     "resolution, where 'no motion' has no resampling advantage at edges.")
-    check_points: int = Field(default=5000, ge=10, description="Points of the current frame the check scores (count).")
+    check_points: int = Field(default=2500, ge=10, description="Points of the current frame the check scores (count).")
     check_of_overlap: bool = Field(
         default=True, description="The check scores the fraction of points agreeing among those a motion carries "
                                   "inside the previous image, not among all (motion_search.projective_agreement).")
@@ -144,7 +164,7 @@ class RgbdOdometryConfig(BaseModel):
     fallback_damping: float = Field(
         default=1e-3, ge=0, description="The fallback's damping towards the guess (per inlier, unitless).")
     anchor_to_prior: bool = Field(
-        default=False,
+        default=True,
         description="After the check, damped point-to-plane (damped_icp.py) from the kept motion, damped towards "
                     "the motion prior's (its rotation, the prior's translation): a translation the depth leaves "
                     "free ends at the prior's, one it fixes comes from the depth.")
@@ -248,7 +268,7 @@ def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min
     (`turn_about`; a rise, a roll, a small tilt or a tilt during a turn is taken only where
     the depth shows it)."""
     prior = np.array(T_prev_cur, dtype=float)
-    turning = float(rotation_angle_deg(prior[:3, :3])) > turn_min_deg
+    turning = angle_deg(prior[:3, :3]) > turn_min_deg
     t = np.zeros(3) if turning else np.array(T_last_straight, dtype=float)[:3, 3]
     if up_prev is not None:
         up = np.asarray(up_prev, dtype=float)
@@ -256,7 +276,7 @@ def unicycle_prior(T_prev_cur: FloatArray, T_last_straight: FloatArray, turn_min
         # A turn about the world's up or, turning in place by more of a tilt about the camera's x
         # axis (looking up or down), that tilt: either way no roll, and no mix of the two.
         turn, tilt = turn_about(prior[:3, :3], up), turn_about(prior[:3, :3], np.array([1.0, 0.0, 0.0]))
-        tilting = turning and rotation_angle_deg(tilt) > rotation_angle_deg(turn)
+        tilting = turning and angle_deg(tilt) > angle_deg(turn)
         prior[:3, :3] = tilt if tilting else turn
     prior[:3, 3] = t
     return prior
@@ -273,15 +293,23 @@ def prior_search_candidates(T_prior: FloatArray, up_m: tuple[float, ...]) -> Flo
 
 def turn_about(R: FloatArray, axis: FloatArray) -> FloatArray:
     """The rotation about the unit `axis` nearest `R` (3x3): the twist of R's swing-twist
-    decomposition (the quaternion's vector part projected onto the axis)."""
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    along = float(np.dot((x, y, z), axis))
-    norm = float(np.hypot(w, along))
-    if norm < 1e-12:  # a half turn about an axis perpendicular to `axis`: no turn about it
+    decomposition (the quaternion's vector part projected onto the axis), in numpy (scipy's
+    Rotation costs ~0.1 ms a call, paid several times a frame)."""
+    rotvec = so3_log(np.asarray(R, dtype=float))
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
         return np.eye(3)
-    return np.asarray(Rotation.from_quat([*(along / norm * np.asarray(axis)), w / norm]).as_matrix(), dtype=float)
+    axis = np.asarray(axis, dtype=float)
+    along = np.sin(angle / 2.0) * float(rotvec @ axis) / angle  # the quaternion's vector part along `axis`
+    w = np.cos(angle / 2.0)  # >= 0: so3_log's angle is at most pi
+    if np.hypot(w, along) < 1e-12:  # a half turn about an axis perpendicular to `axis`: no turn about it
+        return np.eye(3)
+    return so3_exp(axis * (2.0 * np.arctan2(along, w)))
+
+
+def angle_deg(R: FloatArray) -> float:
+    """Rotation angle (deg, in [0, 180]) of one 3x3 rotation (trajectory.rotation_angle_deg, without scipy)."""
+    return float(np.degrees(np.linalg.norm(so3_log(np.asarray(R, dtype=float)))))
 
 
 def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray, ...]) -> FloatArray:
@@ -299,7 +327,7 @@ def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray,
     return variants
 
 
-_Frame = tuple[NDArray[np.uint8], NDArray[np.floating], "o3d.t.geometry.RGBDImage", DepthLevels]  # rgb, depth, image, levels
+_Frame = tuple[NDArray[np.uint8], NDArray[np.floating], "o3d.t.geometry.RGBDImage | None", DepthLevels]  # rgb, depth, image, levels
 
 
 class RgbdOdometry:
@@ -323,8 +351,11 @@ class RgbdOdometry:
         The first frame keeps `initial_T_world_cam`."""
         self.frames += 1
         K = np.asarray(K, dtype=float)
-        image = rgbd_image(rgb, depth_m)
         c = self.config
+        if c.depth_filter_px > 0:
+            depth_m = bilateral_inverse_depth(depth_m, c.depth_filter_px, c.depth_filter_sigma_inverse_per_m,
+                                              c.depth_filter_sigma_space_px)
+        image = rgbd_image(rgb, depth_m) if c.dense_solver == "open3d" else None  # only Open3D's solve reads it
         levels = DepthLevels(depth_m, K, c.check_points, c.normal_step_px)
         if self._previous is not None:
             rgb_prev, depth_prev, image_prev, levels_prev = self._previous
@@ -334,7 +365,8 @@ class RgbdOdometry:
                 extras = self.T_prev_cur_last[None]
                 if c.prior_candidates:
                     extras = np.concatenate([extras, prior_search_candidates(self._prior(np.eye(4)), c.search.up_m)])
-                ranked, scores = ranked_motions(rgb_prev, depth_prev, rgb, depth_m, K, c.search, extras)
+                ranked, scores = ranked_motions(rgb_prev, depth_prev, rgb, depth_m, K, c.search, extras,
+                                                c.search_tie_score)
                 guesses = distinct_hypotheses(ranked, scores, c.hypotheses, c.hypothesis_min_turn_deg,
                                               c.hypothesis_min_score)
                 if c.translations > 0:
@@ -361,13 +393,13 @@ class RgbdOdometry:
                                                 c.check_shrink_px, c.check_points, of_overlap=c.check_of_overlap)
             if c.anchor_to_prior and c.anchor_residuals:
                 T_prev_cur = damped_align(levels, levels_prev, T_prev_cur, self._one_level, c.anchor_damping,
-                                          self._prior(T_prev_cur))
+                                          self._prior(T_prev_cur), c.damped_tolerance)
             elif c.anchor_to_prior:
                 T_prev_cur = anchor_step(levels.points(c.fallback_shrink_px), levels_prev.target(c.fallback_shrink_px),
                                          T_prev_cur, self._prior(T_prev_cur), c.anchor_damping, c.depth_outlier_m)
             self.T_world_cam = self.T_world_cam @ T_prev_cur
             self.T_prev_cur_last = T_prev_cur
-            if float(rotation_angle_deg(T_prev_cur[:3, :3])) <= c.turn_min_deg:
+            if angle_deg(T_prev_cur[:3, :3]) <= c.turn_min_deg:
                 self.T_last_straight = T_prev_cur
         self._previous = (rgb, depth_m, image, levels)
         return self.T_world_cam
@@ -386,17 +418,20 @@ class RgbdOdometry:
         up_prev = self.T_world_cam[2, :3] if self.config.prior_level else None  # R_world_cam^T (0, 0, 1)
         return unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg, up_prev)
 
-    def _refine(self, image: o3d.t.geometry.RGBDImage, image_prev: o3d.t.geometry.RGBDImage, K: FloatArray,
-                guess: FloatArray, levels: DepthLevels, levels_prev: DepthLevels) -> FloatArray:
+    def _refine(self, image: o3d.t.geometry.RGBDImage | None, image_prev: o3d.t.geometry.RGBDImage | None,
+                K: FloatArray, guess: FloatArray, levels: DepthLevels, levels_prev: DepthLevels) -> FloatArray:
         """The dense solve of the current frame onto the previous from `guess`: T_prev_cur. Open3D's
         multi-scale odometry of `image` onto `image_prev` (where it finds the system singular, the
         damped point-to-plane fallback (`fallback`) on the depth levels, or the guess), or with
-        `dense_solver` 'damped' damped point-to-plane on the levels of `damped_schedule`."""
-        from open3d.t.pipelines import odometry
-
+        `dense_solver` 'damped' damped point-to-plane on the levels of `damped_schedule` (the images
+        are None then)."""
         c = self.config
         if c.dense_solver == "damped":
-            return damped_align(levels, levels_prev, guess, c.damped_schedule, c.fallback_damping)
+            return damped_align(levels, levels_prev, guess, c.damped_schedule, c.fallback_damping,
+                                tolerance=c.damped_tolerance)
+        from open3d.t.pipelines import odometry
+
+        assert image is not None and image_prev is not None, "dense_solver 'open3d' registers Open3D images"
         methods = {"point_to_plane": odometry.Method.PointToPlane, "hybrid": odometry.Method.Hybrid,
                    "intensity": odometry.Method.Intensity}
         criteria = [odometry.OdometryConvergenceCriteria(n) for n in c.iterations]
@@ -412,7 +447,8 @@ class RgbdOdometry:
                      "damped point-to-plane instead" if c.fallback == "damped" else "keeping the initial motion")
             if c.fallback == "guess":
                 return guess
-            return damped_align(levels, levels_prev, guess, self._one_level, c.fallback_damping)
+            return damped_align(levels, levels_prev, guess, self._one_level, c.fallback_damping,
+                                tolerance=c.damped_tolerance)
         return np.asarray(result.transformation.numpy(), dtype=float)
 
 
@@ -423,6 +459,7 @@ __all__ = [
     "MotionPrior",
     "RgbdOdometry",
     "RgbdOdometryConfig",
+    "angle_deg",
     "initial_motions",
     "initial_pose",
     "most_supported",

@@ -141,3 +141,35 @@ def test_level_prior_keeps_a_tilt_in_place() -> None:
     prior = unicycle_prior(T, motion((0.0, 0.0, 0.25)), 10.0, up_prev=np.array([0.0, -1.0, 0.0]))
     kept = Rotation.from_matrix(prior[:3, :3]).as_rotvec(degrees=True)
     assert np.allclose(kept, (30.0, 0.0, 0.0), atol=0.05) and np.allclose(prior[:3, 3], 0.0)
+
+
+def test_turn_about_and_angle_agree_with_scipy_swing_twist() -> None:
+    """The numpy swing-twist (`turn_about`) and angle (`angle_deg`) against scipy's quaternions."""
+    from aerrnav.mapping3d.rgbd_odometry import angle_deg, turn_about
+
+    rng = np.random.default_rng(4)
+    for R in Rotation.random(200, random_state=5).as_matrix():
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        x, y, z, w = Rotation.from_matrix(R).as_quat()
+        along = float(np.dot((x, y, z), axis))
+        twist = Rotation.from_quat([*(along * axis), w]).as_matrix()  # from_quat normalises
+        assert np.allclose(turn_about(R, axis), twist, atol=1e-6)
+        assert abs(angle_deg(R) - np.degrees(Rotation.from_matrix(R).magnitude())) < 1e-6
+    assert np.allclose(turn_about(np.eye(3), np.array([0.0, 1.0, 0.0])), np.eye(3))
+
+
+def test_the_search_gives_near_ties_to_the_extra_candidates() -> None:
+    """The same view twice: no motion scores best, a small turn (an extra candidate, off the grid)
+    a little less (0.3 deg: half a pixel; 0.91 of the points against 1). With `extra_tie_score` covering the gap the extra ranks first; a 30 deg turn,
+    clearly worse, does not."""
+    from aerrnav.mapping3d.motion_search import MotionSearchConfig, ranked_motions
+
+    depth = plane_depth(ROOM, np.eye(4))
+    grey = np.full((*depth.shape, 3), 128, dtype=np.uint8)
+    config = MotionSearchConfig(shrink_px=1, max_points=400)
+    small_turn, big_turn = motion((0.0, 0.0, 0.0), 0.3), motion((0.0, 0.0, 0.0), 30.0)
+    for extra, tie, first in ((small_turn, 0.0, False), (small_turn, 0.15, True), (big_turn, 0.15, False)):
+        ranked, scores = ranked_motions(grey, depth, grey, depth, K, config, extra[None], extra_tie_score=tie)
+        assert np.allclose(ranked[0], extra) == first, (tie, scores[:3])
+        assert (scores[0] < scores.max()) == first  # the extra keeps its true score, not the bonus
