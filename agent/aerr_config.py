@@ -339,7 +339,8 @@ def _preset(**fields: object) -> AerrConfig:
     return AerrConfig.model_validate(fields)
 
 
-_BASELINE = {"use_reasoner": False, "use_recovery": False, "use_reminiscing": False, "explore": {"floor_budget_steps": 0}}
+_BASELINE = {"use_reasoner": False, "use_recovery": False, "use_reminiscing": False, "explore": {"floor_budget_steps": 0},
+             "targets": {"tag_check": False}}  # VLFM-like: the detector's word alone
 
 PRESETS: dict[str, AerrConfig] = {
     "aerr": AerrConfig(),

@@ -58,8 +58,10 @@ def perceive(ctx: StepContext, config: AerrConfig, backends: Backends, targets: 
             add = sightings.add if detection.category == "stairs" else sightings.add_railing
             add(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, ctx.floor_id, layers.z_m)
             continue
+        tagged = (detection.category in backends.tagger.tags(obs, detection.mask)
+                  if config.targets.tag_check else None)
         targets.add_detection(detection.mask, obs.depth_m, obs.K, obs.T_world_cam, detection.category,
-                              detection.score, ctx.step, ctx.floor_id)
+                              detection.score, ctx.step, ctx.floor_id, tagged)
     targets.observe(obs.depth_m, obs.K, obs.T_world_cam, ctx.step)
     if ctx.floor_id is not None:
         keypoints.add_floor(ctx.floor_id)

@@ -10,7 +10,8 @@ most frames that see it, a hallucinated box or a confusion (a chair called a sof
 however long the agent looks. A candidate can lose its confirmation that way while the agent
 approaches it (the re-check at approach). One that a visit failed to confirm (`reject`) is
 kept as rejected so it is not chased again; one with no way to it yet is set aside a while
-(`set_aside`).
+(`set_aside`). With `tag_check`, the object tagger is shown each detection's mask as well, and a
+candidate is confirmed only once it named the target in `tag_check_min_share` of them.
 """
 
 from __future__ import annotations
@@ -46,6 +47,20 @@ class TargetConfig(BaseModel):
         default=0.3, ge=0, description="A point is hidden when the depth at its pixel is nearer by more than this (m)."
     )
     look_sample_points: int = Field(default=64, ge=1, description="Points of a candidate projected per frame.")
+    tag_check: bool = Field(
+        default=True,
+        description="A second model's word on each detection: the object tagger (RAM's role) is shown the "
+                    "detection's mask, and a candidate is confirmed only once the tagger named the target in "
+                    "`tag_check_min_share` of its detections (paper Sec. 3.6's fine-grained confirmation of a "
+                    "target from its image). It addresses detector false positives that persist over frames (the "
+                    "same wrong object taken for the target again and again), which the detection share cannot "
+                    "reject. It helps as far as the tagger's errors are not the detector's.",
+    )
+    tag_check_min_share: float = Field(
+        default=0.3, ge=0, le=1,
+        description="Share of a candidate's checked detections the tagger must name the target in. 0.3 is where "
+                    "k of n tags are as likely from a tagger that names a true object 80 % of the time (RAM's "
+                    "recall, TaggerNoise) as from one that adds it 1.5–2 % of the time (a spurious tag).")
 
 
 @dataclass
@@ -63,6 +78,8 @@ class TargetCandidate:
     set_aside_until: int = -1  # step before which it is not chased (no way to it was found)
     set_asides: int = 0
     seen_from_xy: list[tuple[float, float]] = field(default_factory=list)  # camera xy (m) of the detections
+    tag_checks: int = 0  # detections shown to the tagger (`tag_check`)
+    tagged: int = 0  # of those, the ones the tagger named the target in
 
     def faces(self, xy: NDArray[np.float64], max_angle_deg: float) -> NDArray[np.bool_]:
         """Whether each (N, 2) world point (m) lies on a side of the object it was detected from:
@@ -87,6 +104,12 @@ class TargetCandidate:
         return float(np.min(np.linalg.norm(self.points_world[:, :2] - np.asarray(xy)[None, :2], axis=1)))
 
 
+def _count_tag(candidate: TargetCandidate, tagged: bool | None) -> None:
+    if tagged is not None:
+        candidate.tag_checks += 1
+        candidate.tagged += int(tagged)
+
+
 class TargetMemory:
     """Candidates of one episode."""
 
@@ -97,8 +120,9 @@ class TargetMemory:
 
     def add_detection(self, mask: NDArray[np.bool_], depth_m: NDArray[np.float32], K: NDArray[np.float64],
                       T_world_cam: NDArray[np.float64], category: str, score: float, step: int,
-                      floor_id: int | None) -> TargetCandidate | None:
-        """Back-project a detection mask and merge it into the candidates; the candidate, or None."""
+                      floor_id: int | None, tagged: bool | None = None) -> TargetCandidate | None:
+        """Back-project a detection mask and merge it into the candidates; the candidate, or None.
+        `tagged`: whether the tagger named the category in the mask (None: not checked)."""
         points, valid = backproject_depth(depth_m, K, T_world_cam, 1, self.config.max_depth_m)
         keep = mask & valid
         if keep.sum() < self.config.min_points:
@@ -115,8 +139,10 @@ class TargetMemory:
                 candidate.views.add(step)
                 candidate.score = max(candidate.score, score)
                 candidate.seen_from_xy.append(camera_xy)
+                _count_tag(candidate, tagged)
                 return candidate
         candidate = TargetCandidate(len(self.candidates), category, pts, floor_id, {step}, score, seen_from_xy=[camera_xy])
+        _count_tag(candidate, tagged)
         self.candidates.append(candidate)
         return candidate
 
@@ -146,9 +172,19 @@ class TargetMemory:
                 candidate.looks.add(step)
 
     def is_confirmed(self, candidate: TargetCandidate) -> bool:
-        """Detected in `confirm_views` frames and in `min_detection_share` of the frames that looked at it."""
+        """Detected in `confirm_views` frames and in `min_detection_share` of the frames that looked at
+        it, and (`tag_check`) named by the tagger in `tag_check_min_share` of its checked detections."""
         n = len(candidate.views)
-        return n >= self.config.confirm_views and n >= self.config.min_detection_share * len(candidate.looks | candidate.views)
+        return (n >= self.config.confirm_views and n >= self.config.min_detection_share * len(candidate.looks | candidate.views)
+                and self._tags_agree(candidate))
+
+    def _tags_agree(self, candidate: TargetCandidate) -> bool:
+        """No detection checked, or the tagger named the target in `tag_check_min_share` of them."""
+        return candidate.tagged >= self.config.tag_check_min_share * candidate.tag_checks
+
+    def refuted_by_tags(self, candidate: TargetCandidate) -> bool:
+        """Checked in `confirm_views` detections or more, and the tags do not agree: no more looks."""
+        return candidate.tag_checks >= self.config.confirm_views and not self._tags_agree(candidate)
 
     def confirmed(self, floor_id: int | None) -> list[TargetCandidate]:
         """Confirmed candidates on a floor, neither rejected nor set aside, most seen first."""
@@ -158,9 +194,9 @@ class TargetMemory:
 
     def unconfirmed(self, floor_id: int | None) -> list[TargetCandidate]:
         """Sightings worth another look: too few detections so far, but no looks that missed them
-        more often than `min_detection_share` allows."""
+        more often than `min_detection_share` allows, and not refuted by the tagger."""
         share = self.config.min_detection_share
-        return [c for c in self.candidates if not c.rejected and not self.is_confirmed(c)
+        return [c for c in self.candidates if not c.rejected and not self.is_confirmed(c) and not self.refuted_by_tags(c)
                 and len(c.views) >= share * len(c.looks | c.views) and (floor_id is None or c.floor_id == floor_id)]
 
     def reject(self, candidate: TargetCandidate) -> None:

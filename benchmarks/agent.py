@@ -200,7 +200,7 @@ def main() -> None:
     if unknown := [r for r in runs if r not in ALL_RUNS]:
         parser.error(f"unknown runs {unknown}; known: {', '.join(ALL_RUNS)}")
     if args.overrides:
-        check_overrides(parser, args.overrides, runs)
+        check_overrides(parser, args.overrides, [ALL_RUNS[run][0] for run in runs])
     t0 = time.time()
     if args.summarize is not None:
         report(finished_houses(args.summarize, runs), runs, args, None, None)
@@ -236,14 +236,14 @@ def parse_overrides(text: str) -> dict:
     return value
 
 
-def check_overrides(parser: argparse.ArgumentParser, overrides: dict, runs: list[str]) -> None:
-    """Each run's preset with `overrides` laid over it validates (else a one-line parser error naming the field)."""
+def check_overrides(parser: argparse.ArgumentParser, overrides: dict, presets: list[str]) -> None:
+    """Each preset with `overrides` laid over it validates (else a one-line parser error naming the field)."""
     from aerrnav.agent.config import ConfigError
     from aerrnav.agent.factory import preset_config
 
-    for run in runs:
+    for preset in presets:
         try:
-            preset_config(ALL_RUNS[run][0], overrides)
+            preset_config(preset, overrides)
         except ConfigError as e:
             parser.error(f"--overrides: {e}")
 

@@ -126,16 +126,16 @@ def write_sweep(figures: dict[str, list[dict[str, Any]]], out_dir: Path, seed: i
     return {"table": str(table), "plot": str(plot)}
 
 
-def run_setting(job: tuple[int, list, str, str, int, int, str]) -> list[dict]:
-    """One agent preset under one noise setting on one house's episodes; per-episode dicts (also
-    appended to the JSONL file)."""
+def run_setting(job: tuple[int, list, str, str, int, int, str, dict | None]) -> list[dict]:
+    """One agent preset under one noise setting on one house's episodes, `overrides` (a partial
+    AerrConfig or None) laid over the preset; per-episode dicts (also appended to the JSONL file)."""
     from aerrnav.agent.config import PerceptionBackendConfig
     from aerrnav.agent.evaluation import run_episode
     from aerrnav.agent.factory import make_aerr_agent
     from aerrnav.datasets.houses import HouseConfig, generate_house
     from aerrnav.datasets.simulator import EmbeddedSim, SimConfig
 
-    house_seed, episodes, preset, setting, width, height, out_file = job
+    house_seed, episodes, preset, setting, width, height, out_file, overrides = job
     logging.getLogger("aerrnav").setLevel(logging.ERROR)
     bench = _agent_benchmark()
     scene = generate_house(house_seed, HouseConfig(n_floors=(2, 3)))
@@ -143,7 +143,7 @@ def run_setting(job: tuple[int, list, str, str, int, int, str]) -> list[dict]:
     perception = PerceptionBackendConfig.model_validate({"noise": noise_block(setting)})
     rows = []
     for episode in episodes:
-        agent = make_aerr_agent(scene, preset, False, house_seed, perception=perception)
+        agent = make_aerr_agent(scene, preset, False, house_seed, overrides=overrides, perception=perception)
         run = run_episode(sim, agent, episode, 0.1)
         row = run.result.to_dict() | {
             "run": f"{preset}/{setting}", "agent": preset, "setting": setting, "house": house_seed,
@@ -216,6 +216,9 @@ def main() -> None:
                              "and the baselines at each instead of --settings, and write the SR table and plot.")
     parser.add_argument("--workers", type=int, default=2, help="Processes.")
     parser.add_argument("--out", type=Path, default=Path("out/bench_perception"), help="Folder for the per-episode JSONL.")
+    parser.add_argument("--overrides", type=_agent_benchmark().parse_overrides, default=None,
+                        help="A partial agent config laid over every agent's preset, as YAML or JSON (as in "
+                             "benchmarks/agent.py): a switch tried on dev houses.")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     baselines = _names(args.baselines, BASELINES, parser, "--baselines")
@@ -230,13 +233,15 @@ def main() -> None:
         runs = [f"aerr/{s}" for s in _names(args.settings, SETTINGS, parser, "--settings")]
         runs += [f"{b}/{s}" for b in baselines for s in _names(args.baseline_settings, SETTINGS, parser,
                                                                   "--baseline-settings")]
+    if args.overrides:
+        _agent_benchmark().check_overrides(parser, args.overrides, sorted({run.split("/")[0] for run in runs}))
     t0 = time.time()
     args.out.mkdir(parents=True, exist_ok=True)
     out_file = str(args.out / f"episodes_seed{args.seed}.jsonl")
     Path(out_file).write_text("")
     houses = _agent_benchmark().make_episodes(args.seed, args.houses, args.episodes, args.inter_floor_share,
                                               args.width, args.height)
-    jobs = [(seed, episodes, *run.split("/"), args.width, args.height, out_file)
+    jobs = [(seed, episodes, *run.split("/"), args.width, args.height, out_file, args.overrides)
             for seed, episodes in houses for run in runs]
     spawn = multiprocessing.get_context("spawn")  # fresh workers: the thread limits apply before numpy loads
     with ProcessPoolExecutor(args.workers, mp_context=spawn, initializer=single_threaded_worker) as pool:

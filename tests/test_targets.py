@@ -1,5 +1,6 @@
 """Target memory (agent/targets.py): detections merged into candidates, looks counted,
-confirmation by views and detection share, loss of confirmation on approach, occlusion."""
+confirmation by views and detection share, loss of confirmation on approach, occlusion, and
+the tagger's word on each detection (`tag_check`)."""
 
 from __future__ import annotations
 
@@ -21,9 +22,9 @@ def _box_mask() -> np.ndarray:
     return mask
 
 
-def _detect(memory: TargetMemory, step: int, depth: np.ndarray | None = None):
+def _detect(memory: TargetMemory, step: int, depth: np.ndarray | None = None, tagged: bool | None = None):
     depth = _wall() if depth is None else depth
-    candidate = memory.add_detection(_box_mask(), depth, K, T_WORLD_CAM, "sofa", 0.8, step, 0)
+    candidate = memory.add_detection(_box_mask(), depth, K, T_WORLD_CAM, "sofa", 0.8, step, 0, tagged)
     memory.observe(depth, K, T_WORLD_CAM, step)
     return candidate
 
@@ -81,3 +82,63 @@ def test_a_candidate_faces_the_side_it_was_detected_from() -> None:
     assert tv.faces(np.array([east, behind, side]), 60.0).tolist() == [True, False, True]
     assert tv.faces(np.array([side]), 45.0).tolist() == [False]
     assert TargetCandidate(1, "tv_monitor", tv.points_world, 0).faces(np.array([behind]), 60.0).all(), "no cameras: no side"
+
+
+def test_a_persistent_false_positive_the_tagger_refutes_is_neither_confirmed_nor_revisited() -> None:
+    """Detected in every look (the detection share cannot reject it), never named by the tagger."""
+    memory = TargetMemory(TargetConfig(confirm_views=2, tag_check=True))
+    for step in range(1, 5):
+        wrong = _detect(memory, step, tagged=False)
+    assert wrong is not None and len(wrong.views) == 4 and wrong.tag_checks == 4
+    assert memory.confirmed(0) == [] and memory.unconfirmed(0) == []
+    assert memory.refuted_by_tags(wrong)
+
+
+def test_a_target_the_tagger_misses_now_and_then_is_still_confirmed() -> None:
+    memory = TargetMemory(TargetConfig(confirm_views=2, tag_check=True, tag_check_min_share=0.5))
+    first = _detect(memory, 1, tagged=False)
+    assert first is not None and memory.unconfirmed(0) == [first], "one miss of the tagger is no refutation"
+    _detect(memory, 2, tagged=True)
+    assert memory.confirmed(0) == [first] and (first.tag_checks, first.tagged) == (2, 1)
+    _detect(memory, 3, tagged=False)
+    assert memory.confirmed(0) == [], "1 of 3: below the share"
+
+
+def test_unchecked_detections_confirm_as_before() -> None:
+    memory = TargetMemory(TargetConfig(confirm_views=2, tag_check=True))
+    _detect(memory, 1)
+    candidate = _detect(memory, 2)
+    assert candidate is not None and candidate.tag_checks == 0 and memory.is_confirmed(candidate)
+
+
+def test_the_agent_shows_each_target_detection_to_the_tagger() -> None:
+    """Every object taken for the target all episode (persistent false positives): with the tagger's
+    word the wrong candidates are never confirmed; without it they are."""
+    from aerrnav.agent.config import PerceptionBackendConfig
+    from aerrnav.agent.factory import make_aerr_agent
+
+    from tests.agent_support import small_world
+
+    scene, sim, episode = small_world()
+    perception = PerceptionBackendConfig.model_validate(
+        {"noise": {"detector": {"miss_probability": 0.0, "false_positive_rate": 0.0, "persistent_false_share": 1.0}}})
+    confirmed_wrong = {}
+    for tag_check in (False, True):
+        agent = make_aerr_agent(scene, "aerr", strict=True, perception=perception,
+                                overrides={"targets": {"tag_check": tag_check}})
+        agent.reset(episode)
+        observation = sim.reset(episode)
+        for _ in range(12):  # the first spin
+            observation = sim.step(agent.act(observation))
+        memory = agent.parts.targets
+        assert memory.candidates, "the look-alikes are detected"
+        assert all((c.tag_checks >= len(c.views)) if tag_check else c.tag_checks == 0 for c in memory.candidates)
+        confirmed_wrong[tag_check] = [c for c in memory.candidates if memory.is_confirmed(c)]
+    assert confirmed_wrong[False] and not confirmed_wrong[True]
+
+
+def test_the_full_agent_and_its_ablations_check_tags_and_the_baselines_do_not() -> None:
+    from aerrnav.agent.aerr_config import PRESETS
+
+    assert all(PRESETS[p].targets.tag_check for p in PRESETS if p not in ("nearest_frontier", "greedy_value"))
+    assert not PRESETS["nearest_frontier"].targets.tag_check and not PRESETS["greedy_value"].targets.tag_check
