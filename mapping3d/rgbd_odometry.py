@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from aerrnav.mapping3d.damped_icp import DepthLevels, anchor_step, damped_align, so3_exp, so3_log
 from aerrnav.mapping3d.depth_filter import bilateral_inverse_depth
+from aerrnav.mapping3d.ground_heights import GroundHeights, rise_to_ground_m
 from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
     distinct_hypotheses,
@@ -179,6 +180,15 @@ class RgbdOdometryConfig(BaseModel):
     prior_level: bool = Field(
         default=True, description="The unicycle prior moves level in the world (its rise dropped; the world's "
                                    "up from the pose so far): a rise is taken only where the depth shows it.")
+    prior_ground: bool = Field(
+        default=False,
+        description="The level prior rises or falls to keep the camera at its height above the ground seen under "
+                    "its new position from earlier frames (ground_heights.py). It addresses steps onto or along a "
+                    "flight whose rise the view does not show (a wall ahead, no tread or floor in sight).")
+    ground_max_rise_m: float = Field(
+        default=0.25, gt=0,
+        description="A rise to the ground beyond this is not taken (m): no stair step is higher, and a cell "
+                    "that also holds a floor seen through a stairwell is not the ground.")
     prior_candidates: bool = Field(
         default=True,
         description="The search also scores the motion prior's straight motion, and it raised and lowered by each "
@@ -345,6 +355,7 @@ class RgbdOdometry:
         self.frames = 0
         self.failed_frames = 0
         self._previous: _Frame | None = None
+        self.ground = GroundHeights() if self.config.prior_ground else None
 
     def register(self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating], K: FloatArray) -> FloatArray:
         """Register one frame (rgb (H, W, 3) uint8, depth_m (H, W) m, K 3x3); returns its T_world_cam.
@@ -401,8 +412,18 @@ class RgbdOdometry:
             self.T_prev_cur_last = T_prev_cur
             if angle_deg(T_prev_cur[:3, :3]) <= c.turn_min_deg:
                 self.T_last_straight = T_prev_cur
+        if self.ground is not None:
+            self._file_ground(levels)
         self._previous = (rgb, depth_m, image, levels)
         return self.T_world_cam
+
+    def _file_ground(self, levels: DepthLevels) -> None:
+        """The frame's up-facing surfaces into `ground`, at the pose just estimated."""
+        target = levels.target(self.config.fallback_shrink_px)
+        valid = target.normals.any(axis=-1)
+        R, t = self.T_world_cam[:3, :3], self.T_world_cam[:3, 3]
+        assert self.ground is not None
+        self.ground.add_frame(target.points[valid] @ R.T + t, target.normals[valid] @ R.T, t)
 
     @property
     def _one_level(self) -> tuple[tuple[int, float, int], ...]:
@@ -416,7 +437,12 @@ class RgbdOdometry:
             prior[:3, 3] = self.T_prev_cur_last[:3, 3]
             return prior
         up_prev = self.T_world_cam[2, :3] if self.config.prior_level else None  # R_world_cam^T (0, 0, 1)
-        return unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg, up_prev)
+        prior = unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg, up_prev)
+        if self.ground is not None and up_prev is not None:
+            camera_xyz = (self.T_world_cam @ prior)[:3, 3]
+            prior[:3, 3] += rise_to_ground_m(self.ground, camera_xyz, self.config.ground_max_rise_m) * up_prev
+        return prior
+
 
     def _refine(self, image: o3d.t.geometry.RGBDImage | None, image_prev: o3d.t.geometry.RGBDImage | None,
                 K: FloatArray, guess: FloatArray, levels: DepthLevels, levels_prev: DepthLevels) -> FloatArray:
