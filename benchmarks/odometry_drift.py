@@ -113,7 +113,8 @@ def mechanisms_off() -> object:
                               check_of_overlap=False, translations=0, rerefine=False,
                               motion_prior="constant_velocity", prior_tie_score=0.0, fallback="guess",
                               anchor_to_prior=False, prior_level=False, prior_candidates=False,
-                              dense_solver="open3d", hypotheses=2, depth_filter_px=0, search_tie_score=0.0)
+                              dense_solver="open3d", hypotheses=2, depth_filter_px=0, search_tie_score=0.0,
+                              prior_ground=False)
 
 
 def make(method: str, T_world_cam: FloatArray, rgbd_overrides: dict[str, object] | None = None) -> object:

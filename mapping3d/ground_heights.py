@@ -31,16 +31,17 @@ class GroundHeights:
     def __init__(self, cell_m: float = 0.1, normal_min_up: float = 0.9, min_below_m: float = 0.3,
                  min_samples: int = 10) -> None:
         self.cell_m, self.normal_min_up, self.min_below_m, self.min_samples = cell_m, normal_min_up, min_below_m, min_samples
-        self.cells: dict[tuple[int, int], float] = {}
+        self.cells: dict[int, float] = {}  # cell key (`_keys`) -> height (world z, m)
         self.camera_heights_m: list[float] = []
 
-    def _key(self, xy: FloatArray) -> tuple[int, int]:
-        ix, iy = np.floor(np.asarray(xy, dtype=float)[:2] / self.cell_m).astype(int)
-        return int(ix), int(iy)
+    def _keys(self, xy: FloatArray) -> NDArray[np.int64]:
+        """One int64 key per (N, 2) world xy (m): the cell's column and row in 32 bits each."""
+        cells = np.floor(np.asarray(xy, dtype=float).reshape(-1, 2) / self.cell_m).astype(np.int64)
+        return (cells[:, 0] << 32) + (cells[:, 1] & 0xFFFFFFFF)
 
     def height_at(self, xy: FloatArray) -> float | None:
         """The surface height under world `xy` (m), or None where none was seen."""
-        return self.cells.get(self._key(xy))
+        return self.cells.get(int(self._keys(np.asarray(xy, dtype=float)[:2])[0]))
 
     def camera_height_m(self) -> float | None:
         """The camera's height above the ground under it (median, m), or None before `min_samples`."""
@@ -60,13 +61,12 @@ class GroundHeights:
         if not keep.any():
             return
         p = p[keep]
-        cells = np.floor(p[:, :2] / self.cell_m).astype(np.int64)
-        order = np.lexsort((p[:, 2], cells[:, 1], cells[:, 0]))  # by cell, then by height
-        cells, z = cells[order], p[order, 2]
-        starts = np.flatnonzero(np.r_[True, np.any(cells[1:] != cells[:-1], axis=1)])
-        ends = np.r_[starts[1:], len(z)]
-        for start, end in zip(starts, ends, strict=True):
-            self.cells[(int(cells[start, 0]), int(cells[start, 1]))] = float(z[(start + end - 1) // 2])
+        keys = self._keys(p[:, :2])
+        order = np.lexsort((p[:, 2], keys))  # by cell, then by height
+        keys, z = keys[order], p[order, 2]
+        starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+        middles = (starts + np.r_[starts[1:], len(z)] - 1) // 2  # each cell's median point
+        self.cells.update(zip(keys[starts].tolist(), z[middles].tolist(), strict=True))
 
 
 def rise_to_ground_m(ground: GroundHeights, camera_xyz: FloatArray, max_rise_m: float) -> float:

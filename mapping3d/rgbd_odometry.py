@@ -22,7 +22,9 @@ motion prior (`motion_prior`). The last step (`anchor_to_prior`) settles what ne
 nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
 (the kept rotation, the prior's translation, level in the world with `prior_level`), so a
 translation the depth leaves free (along a corridor, along a wall filling the view, up a
-wall) ends at the prior's and one it fixes comes from the depth. Each frame's depth is first
+wall) ends at the prior's and one it fixes comes from the depth. With `prior_ground` the prior
+rises where the ground seen under the new position (from earlier frames, ground_heights.py) is
+higher or lower, so a flight's step facing a wall climbs. Each frame's depth is first
 bilateral-filtered on inverse depth (`depth_filter_px`, depth_filter.py): a sensor's noise
 and disparity steps would otherwise turn the normals the damped solves read.
 
@@ -181,7 +183,7 @@ class RgbdOdometryConfig(BaseModel):
         default=True, description="The unicycle prior moves level in the world (its rise dropped; the world's "
                                    "up from the pose so far): a rise is taken only where the depth shows it.")
     prior_ground: bool = Field(
-        default=False,
+        default=True,
         description="The level prior rises or falls to keep the camera at its height above the ground seen under "
                     "its new position from earlier frames (ground_heights.py). It addresses steps onto or along a "
                     "flight whose rise the view does not show (a wall ahead, no tread or floor in sight).")
