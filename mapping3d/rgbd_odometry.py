@@ -415,17 +415,17 @@ class RgbdOdometry:
             if angle_deg(T_prev_cur[:3, :3]) <= c.turn_min_deg:
                 self.T_last_straight = T_prev_cur
         if self.ground is not None:
-            self._file_ground(levels)
+            self._file_ground(self.ground, levels)
         self._previous = (rgb, depth_m, image, levels)
         return self.T_world_cam
 
-    def _file_ground(self, levels: DepthLevels) -> None:
-        """The frame's up-facing surfaces into `ground`, at the pose just estimated."""
+    def _file_ground(self, ground: GroundHeights, levels: DepthLevels) -> None:
+        """The frame's surfaces into `ground`, at the pose just estimated; its plane target at
+        `fallback_shrink_px` is the one the next frame's anchored solve aligns onto."""
         target = levels.target(self.config.fallback_shrink_px)
         valid = target.normals.any(axis=-1)
         R, t = self.T_world_cam[:3, :3], self.T_world_cam[:3, 3]
-        assert self.ground is not None
-        self.ground.add_frame(target.points[valid] @ R.T + t, target.normals[valid] @ R.T, t)
+        ground.add_frame(target.points[valid] @ R.T + t, target.normals[valid] @ R.T, t)
 
     @property
     def _one_level(self) -> tuple[tuple[int, float, int], ...]:
