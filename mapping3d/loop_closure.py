@@ -110,6 +110,12 @@ class LoopClosureConfig(BaseModel):
         description="A loop needs this fraction of the source fragment's points within the finest ICP "
                     "distance of the target's (fraction).")
     max_rmse_m: float = Field(default=0.03, gt=0, description="...and their RMS distance at most this (m).")
+    normal_min_dot: float | None = Field(
+        default=0.5, ge=-1, le=1,
+        description="A matched pair counts (fitness, RMSE, constraint, information) only where the source's "
+                    "normal, turned into the target frame, and the target's agree to this cosine; both face their "
+                    "anchor cameras. None: every pair counts. Addresses loops slid by a wall's thickness along its "
+                    "normal: ICP matches a wall's face seen from one room with its other face seen from the next.")
     min_constraint: float = Field(
         default=0.02, ge=0,
         description="...and point-to-plane geometry that pins every direction: the smallest eigenvalue of the "
@@ -290,18 +296,34 @@ def global_guess(source: o3d.geometry.PointCloud, target: o3d.geometry.PointClou
     return np.asarray(result.transformation, dtype=float)
 
 
-def score_alignment(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T_target_source: FloatArray,
-                    distance_m: float) -> tuple[float, float, float]:
-    """(fitness, inlier RMSE m, translation constraint) of `source` moved by T_target_source onto
-    `target` (with normals) at correspondence distance `distance_m`."""
+def matched_pairs(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T_target_source: FloatArray,
+                  distance_m: float, normal_min_dot: float | None = None) -> NDArray[np.int64]:
+    """(M, 2) (source, target) point indices matched within `distance_m` with `source` moved by
+    T_target_source; with `normal_min_dot`, only pairs whose normals (both clouds have them) agree
+    to that cosine, the source's turned into the target frame."""
     import open3d as o3d
 
     evaluation = o3d.pipelines.registration.evaluate_registration(source, target, distance_m, T_target_source)
-    pairs = np.asarray(evaluation.correspondence_set)
+    pairs = np.asarray(evaluation.correspondence_set, dtype=np.int64).reshape(-1, 2)
+    if normal_min_dot is None or len(pairs) == 0:
+        return pairs
+    normals_source = np.asarray(source.normals)[pairs[:, 0]] @ np.asarray(T_target_source)[:3, :3].T
+    agree = (normals_source * np.asarray(target.normals)[pairs[:, 1]]).sum(axis=1) >= normal_min_dot
+    return pairs[agree]
+
+
+def score_alignment(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T_target_source: FloatArray,
+                    distance_m: float, normal_min_dot: float | None = None) -> tuple[float, float, float]:
+    """(fitness, inlier RMSE m, translation constraint) of `source` moved by T_target_source onto
+    `target` (with normals) at correspondence distance `distance_m`, over the pairs `matched_pairs`
+    keeps."""
+    pairs = matched_pairs(source, target, T_target_source, distance_m, normal_min_dot)
     if len(pairs) == 0:
         return 0.0, float("inf"), 0.0
+    moved = transform_points(np.asarray(T_target_source, dtype=float), np.asarray(source.points)[pairs[:, 0]])
+    rmse_m = float(np.sqrt(np.mean(np.sum((moved - np.asarray(target.points)[pairs[:, 1]]) ** 2, axis=1))))
     normals = np.asarray(target.normals)[pairs[:, 1]]
-    return float(evaluation.fitness), float(evaluation.inlier_rmse), translation_constraint(pairs, normals)
+    return len(pairs) / len(source.points), rmse_m, translation_constraint(moved, normals)
 
 
 def overlap_fraction(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T_target_source: FloatArray,
@@ -335,7 +357,7 @@ def verify_loop(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud
             assert features is not None
             start = global_guess(source, features[1], features[0], features[2], config)
         T = refine_icp(source, target, start, config)
-        fitness, rmse_m, constraint = score_alignment(source, target, T, fine_m)
+        fitness, rmse_m, constraint = score_alignment(source, target, T, fine_m, config.normal_min_dot)
         correction_m = float(np.linalg.norm(transform_points(np.linalg.inv(guess) @ T,
                                                              np.asarray(source.points)) - np.asarray(source.points),
                                             axis=1).mean())
@@ -348,7 +370,8 @@ def verify_loop(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud
 
 
 def information(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T_target_source: FloatArray,
-                distance_m: float, kind: InformationKind = "point_to_plane") -> FloatArray:
+                distance_m: float, kind: InformationKind = "point_to_plane",
+                normal_min_dot: float | None = None) -> FloatArray:
     """6x6 information matrix of the alignment of `source` onto `target` (with normals) at
     T_target_source, in the target frame, ordered (rotation, translation) as Open3D's pose graph.
 
@@ -363,7 +386,7 @@ def information(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud
     if kind == "point_to_point":
         return np.asarray(reg.get_information_matrix_from_point_clouds(source, target, distance_m, T_target_source),
                           dtype=float)
-    pairs = np.asarray(reg.evaluate_registration(source, target, distance_m, T_target_source).correspondence_set)
+    pairs = matched_pairs(source, target, T_target_source, distance_m, normal_min_dot)
     if len(pairs) == 0:
         return np.zeros((6, 6))
     q = np.asarray(target.points)[pairs[:, 1]]
@@ -491,7 +514,7 @@ class LoopClosure:
         if k > 0:
             T_prev_new = relative_pose(self.anchors_T_odom[-1], fragment.T_odom_anchor)
             info = c.odometry_information_scale * information(source, self.clouds[-1], T_prev_new,
-                                                              c.icp_distances_m[-1], c.information)
+                                                              c.icp_distances_m[-1], c.information, c.normal_min_dot)
             self.odometry_edges.append((T_prev_new, info + c.information_floor * np.eye(6)))
         self.anchors_T_odom.append(fragment.T_odom_anchor)
         self.first_frames.append(fragment.first_frame)
@@ -524,7 +547,7 @@ class LoopClosure:
             if verified is None:
                 continue
             T_j_k, fitness, rmse_m, constraint = verified
-            info = information(source, self.clouds[j], T_j_k, c.icp_distances_m[-1], c.information)
+            info = information(source, self.clouds[j], T_j_k, c.icp_distances_m[-1], c.information, c.normal_min_dot)
             self.loops.append(LoopEdge(k, j, T_j_k, info, fitness, rmse_m, constraint))
             self.loops_found += 1
             found = True
@@ -559,6 +582,7 @@ __all__ = [
     "depth_points_cam",
     "fragment_cloud",
     "loop_candidates",
+    "matched_pairs",
     "optimise_pose_graph",
     "overlap_fraction",
     "path_lengths_m",

@@ -65,7 +65,8 @@ def test_translation_constraint_is_zero_for_one_wall_and_positive_for_a_corner()
 
 
 def _room_points(size_m: float = 3.0, step_m: float = 0.03, seed: int = 0) -> np.ndarray:
-    """Points on the floor and three walls of a box room with a pillar (so every direction is pinned)."""
+    """Points on the floor and three walls of a box room with a pillar (so every direction is pinned), in
+    the frame of a camera standing in it (the normals face the camera, as a fragment's face its anchor)."""
     rng = np.random.default_rng(seed)
     u, v = np.meshgrid(np.arange(0, size_m, step_m), np.arange(0, 2.4, step_m))
     faces = [np.stack([u.ravel(), np.zeros(u.size), v.ravel()], 1),  # wall y = 0
@@ -75,7 +76,8 @@ def _room_points(size_m: float = 3.0, step_m: float = 0.03, seed: int = 0) -> np
     faces.append(np.stack([fu.ravel(), fv.ravel(), np.zeros(fu.size)], 1))  # floor
     pillar = np.stack([1.5 + 0.2 * np.cos(t := rng.uniform(0, 2 * np.pi, 3000)), 1.5 + 0.2 * np.sin(t),
                        rng.uniform(0, 2.4, 3000)], 1)
-    return np.concatenate([*faces, pillar]) + rng.normal(0, 0.002, (sum(len(f) for f in faces) + 3000, 3))
+    points = np.concatenate([*faces, pillar]) + rng.normal(0, 0.002, (sum(len(f) for f in faces) + 3000, 3))
+    return points - np.array([0.6, 1.0, 1.0])
 
 
 def _clouds(points_target: np.ndarray, points_source: np.ndarray, config: LoopClosureConfig) -> tuple[Any, Any]:
@@ -278,3 +280,19 @@ def test_cli_offers_loop_closure_and_depth_noise() -> None:
     runner = CliRunner()
     assert "--loop-closure" in runner.invoke(app, ["map", "--help"], terminal_width=200).output
     assert "--depth-noise" in runner.invoke(app, ["record", "--help"], terminal_width=200).output
+
+
+def test_a_walls_far_face_does_not_match_its_near_face() -> None:
+    """A 0.1 m wall seen from both rooms: the alignment slid by its thickness puts one face on the other,
+    which counts only while the normals are not compared (`LoopClosureConfig.normal_min_dot`)."""
+    from aerrnav.mapping3d.loop_closure import fragment_cloud, score_alignment
+
+    v, w = np.meshgrid(np.arange(-1.5, 1.5, 0.03), np.arange(-1.0, 1.4, 0.03))
+    face = np.stack([np.zeros(v.size), v.ravel(), w.ravel()], 1)  # the plane x = 0 (world m)
+    target_camera, source_camera = np.array([-1.0, 0.0, 0.0]), np.array([1.1, 0.0, 0.0])
+    target = fragment_cloud(face - target_camera, 0.035)  # the face x = 0, seen from x < 0
+    source = fragment_cloud(face + np.array([0.1, 0.0, 0.0]) - source_camera, 0.06)  # the face x = 0.1, from x > 0.1
+    true_T, slid_T = _yaw(0.0, (2.1, 0.0, 0.0)), _yaw(0.0, (2.0, 0.0, 0.0))
+    assert score_alignment(source, target, slid_T, 0.04)[0] > 0.9  # every source point lies on the other face
+    assert score_alignment(source, target, slid_T, 0.04, normal_min_dot=0.5)[0] == 0.0
+    assert score_alignment(source, target, true_T, 0.04, normal_min_dot=0.5)[0] == 0.0  # 0.1 m apart: nothing shared
