@@ -50,16 +50,6 @@ class ClimbConfig(BaseModel):
                     "flight, beside or behind the landing, is out of view while the agent faces the first's way.",
     )
     landing_scan_turns: int = Field(default=12, ge=1, description="Turns of a landing scan at most (12 × 30°: a full turn).")
-    keep_heading_deg: float = Field(
-        default=20.0, ge=0, le=90,
-        description="Beyond the paper. A forward step is taken while the heading is at most this far off the "
-                    "line's direction under the agent and the agent within keep_offset_m of the line (deg; 0: always "
-                    "turn toward the next point). Addresses zig-zag climbs: with 30° turns a flight between two "
-                    "headings made the bearing to the next tread alternate, a turn every step or two.",
-    )
-    keep_offset_m: float = Field(
-        default=0.15, ge=0, description="Sideways distance from the tread line a kept heading may drift (m).",
-    )
 
 
 __all__ = ["ClimbConfig"]

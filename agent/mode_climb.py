@@ -20,7 +20,6 @@ from aerrnav.agent.step_context import StepContext
 from aerrnav.datasets.env import Action
 from aerrnav.mapping3d.mapper import Mapper
 from aerrnav.mapping3d.stairs import StairDetection
-from aerrnav.planning.follower import point_at_arclength, project_on_path
 from numpy.typing import NDArray
 
 AIM_OFFSETS_M = (0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45)  # sideways aim shifts, one more per blocked step
@@ -98,24 +97,6 @@ def aim_point(line: NDArray[np.float64], xy: NDArray[np.float64], arrived: bool,
     along = line[min(k + 1, len(line) - 1)] - line[max(k - 1, 0)]
     along = along / max(float(np.linalg.norm(along)), 1e-9)
     return aim + offset_m * np.array([-along[1], along[0]])
-
-
-def keeps_heading(line: NDArray[np.float64], xy: NDArray[np.float64], yaw_rad: float, offset_m: float,
-                  max_heading_deg: float, max_offset_m: float, step_m: float = 0.25) -> bool:
-    """Whether the heading `yaw_rad` (rad) is kept for a step: at most `max_heading_deg` off the line's
-    direction at the agent's projection onto it, the agent (world xy, m) at most `max_offset_m` (m) from
-    the line shifted `offset_m` sideways (left positive, as `aim_point`). False past the line's end."""
-    s = project_on_path(line, xy)
-    here = point_at_arclength(line, s)
-    ahead = point_at_arclength(line, s + step_m) - here
-    length = float(np.linalg.norm(ahead))
-    if length < 1e-6:
-        return False
-    left = np.array([-ahead[1], ahead[0]]) / length
-    if abs(float(np.dot(np.asarray(xy, float) - here, left)) - offset_m) > max_offset_m:
-        return False
-    off = math.atan2(ahead[1], ahead[0]) - yaw_rad
-    return abs(math.atan2(math.sin(off), math.cos(off))) <= math.radians(max_heading_deg) + 1e-9
 
 
 class ClimbMode:
@@ -231,11 +212,7 @@ class ClimbMode:
             s.scan_turns_left = 0
         if (foot := self._walk_to_foot(ctx, line)) is not None:
             return act(foot)
-        offset_m = AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)]
-        if (c.keep_heading_deg > 0 and not arrived and not ctx.observation.collided
-                and keeps_heading(line, ctx.xy, ctx.yaw, offset_m, c.keep_heading_deg, c.keep_offset_m)):
-            return act(Action.MOVE_FORWARD)
-        aim = aim_point(line, ctx.xy, arrived, offset_m)
+        aim = aim_point(line, ctx.xy, arrived, AIM_OFFSETS_M[s.bumps % len(AIM_OFFSETS_M)])
         bearing = ctx.bearing_rad(aim)
         if abs(bearing) > 0.5 * math.radians(self.turn_deg):
             return act(Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT)
