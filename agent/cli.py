@@ -282,6 +282,7 @@ def record(
     seed: Annotated[int, typer.Option(help="House seed (generated houses) and survey seed.")] = 0,
     floors: Annotated[str, typer.Option(help="Floors of a generated house, N or MIN-MAX.")] = "2",
     steps: Annotated[int, typer.Option(min=1, help="Step budget of the survey.")] = 1500,
+    laps: Annotated[int, typer.Option(min=1, help="Route laps, every second one backwards, until the budget.")] = 1,
     width: Annotated[int, typer.Option(min=1, help="Image width (px).")] = 640,
     height: Annotated[int, typer.Option(min=1, help="Image height (px).")] = 480,
     depth_noise: Annotated[bool, typer.Option(
@@ -301,7 +302,7 @@ def record(
     try:
         sim = SimConfig(width_px=width, height_px=height, depth_noise=DepthNoise(enabled=depth_noise))
         recorded = record_sequence(loaded, out, sim,
-                                   SurveyConfig(max_steps=steps, seed=seed), seed)
+                                   SurveyConfig(max_steps=steps, seed=seed, laps=laps), seed)
     except FileExistsError as error:
         _fail(str(error))
     typer.echo(f"{recorded.frames} frames in {out}")

@@ -24,7 +24,7 @@ METHODS = ("rgbd", "model", "kiss_icp")
 
 
 def record(path: Path, seed: int, floors: int, frames: int, width_px: int, height_px: int,
-           depth_noise: bool) -> Path:
+           depth_noise: bool, laps: int = 1) -> Path:
     """The survey sequence at `path`, recorded unless it is there already."""
     from aerrnav.agent.record import record_sequence
     from aerrnav.datasets.depth_noise import DepthNoise
@@ -36,7 +36,7 @@ def record(path: Path, seed: int, floors: int, frames: int, width_px: int, heigh
         return path
     scene = generate_house(seed, HouseConfig(n_floors=(floors, floors)))
     sim = SimConfig(width_px=width_px, height_px=height_px, depth_noise=DepthNoise(enabled=depth_noise))
-    record_sequence(scene, path, sim, SurveyConfig(max_steps=frames, seed=seed), seed)
+    record_sequence(scene, path, sim, SurveyConfig(max_steps=frames, seed=seed, laps=laps), seed)
     return path
 
 
@@ -81,6 +81,8 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=320, help="Image width (px).")
     parser.add_argument("--height", type=int, default=240, help="Image height (px).")
     parser.add_argument("--depth-noise", action="store_true", help="Record with the Kinect-like depth noise on.")
+    parser.add_argument("--laps", type=int, default=1,
+                        help="Survey laps (every second one backwards) until --frames: a survey as long as asked.")
     parser.add_argument("--sequence", type=Path, default=None, help="Use this recorded sequence instead.")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help="Comma-separated odometry methods; NAME+loops adds loop closure (e.g. rgbd+loops).")
@@ -91,9 +93,9 @@ def main() -> None:
 
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
     name = f"house{args.seed}_{args.floors}f_{args.frames}_{args.width}x{args.height}" + (
-        "_noisy" if args.depth_noise else "")
+        "_noisy" if args.depth_noise else "") + (f"_laps{args.laps}" if args.laps > 1 else "")
     sequence = args.sequence or record(args.out / "sequences" / name, args.seed, args.floors, args.frames,
-                                       args.width, args.height, args.depth_noise)
+                                       args.width, args.height, args.depth_noise, args.laps)
     truth = map_once(sequence, args.out / name / "ground_truth", None, args.frames + 1)
     print(_line(truth, truth), flush=True)
     rows = []

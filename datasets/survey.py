@@ -72,6 +72,12 @@ class SurveyConfig(BaseModel):
     fit_budget: bool = Field(
         True, description="When the route's estimated steps exceed max_steps, drop the spins at hallways first."
     )
+    laps: int = Field(
+        1, ge=1,
+        description="Walk the route this many times, every second lap backwards (the spins and stair traversals "
+                    "again, looking down before each flight it descends), until max_steps: revisits of every room "
+                    "from the other way, and surveys as long as the budget.",
+    )
     arrival_radius_m: float = Field(0.4, gt=0, description="A target is reached within this horizontal distance (m).")
     lookahead_m: float = Field(0.75, gt=0, description="Pure-pursuit look-ahead along the geodesic path (m).")
     clearance_ref_m: float = Field(
@@ -323,10 +329,22 @@ def plan_survey_route(scene: Scene, navgraph: NavGraph, start_xyz: NDArray[np.fl
                  config.max_steps, fitted)
         estimate = fitted
     log.info("survey route: about %d steps, %.0f m; %d targets (%d rooms, %d areas, %d stair traversals) over "
-             "floors %s", estimate, sum(legs_m), len(route), sum(t.kind == "room" for t in route),
+             "floors %s; %d lap(s)", estimate, sum(legs_m), len(route), sum(t.kind == "room" for t in route),
              sum(t.kind == "area" for t in route), sum(t.kind.startswith("stair") for t in route) // 2,
-             sorted(seen_floors))
-    return route
+             sorted(seen_floors), config.laps)
+    return laps_of(route, config.laps, config.look_down_at_stair_top)
+
+
+def laps_of(route: list[SurveyTarget], laps: int, look_down_at_stair_top: bool) -> list[SurveyTarget]:
+    """`route` walked `laps` times, every second lap backwards from its last target (the start is no
+    target: a backward lap ends at the first). A stair top gets `look_down` exactly where the next
+    target is the bottom of the same staircase (the flight is walked down from it)."""
+    out = list(route)
+    for lap in range(1, laps):
+        out += list(reversed(route[:-1])) if lap % 2 else route[1:]
+    return [replace(t, look_down=look_down_at_stair_top and t.kind == "stair_top" and k + 1 < len(out)
+                    and out[k + 1].kind == "stair_bottom" and out[k + 1].stair_id == t.stair_id)
+            for k, t in enumerate(out)]
 
 
 def _room_targets(scene: Scene, navgraph: NavGraph, reachable: NDArray[np.bool_],

@@ -190,3 +190,25 @@ def test_three_floor_survey_walks_every_staircase_both_ways():
     trajectory = np.array([o.extras["true_pose"].xyz_world for o in observations])
     assert _floor_sequence(scene, trajectory) == [0, 1, 2, 1, 0]
     assert len(session.actions) <= 2500
+
+
+def test_more_laps_walk_the_route_back_and_forth(two_floor_survey):
+    """`SurveyConfig.laps`: the second lap walks the route backwards, the third forwards again; a stair
+    top looks down only before the flight is walked down from it."""
+    from aerrnav.datasets.survey import laps_of
+
+    scene, session, _ = two_floor_survey
+    route = session.route
+    for laps in (2, 3):
+        walked = laps_of(route, laps, look_down_at_stair_top=True)
+        assert len(walked) == laps * len(route) - (laps - 1)
+        assert [t.node for t in walked[len(route) - 1:2 * len(route) - 1]] == [t.node for t in reversed(route)]
+        stairs = "".join("T" if t.kind == "stair_top" else "B" for t in walked if t.kind != "room")
+        # Lap 1 ends at the flight's bottom; lap 2 climbs from there, walks floor 1 back and comes down.
+        assert stairs == {2: "BTTB" + "TTB", 3: "BTTB" + "TTB" + "BTTB"}[laps]
+        downs = [k for k, t in enumerate(walked) if t.look_down]
+        assert downs and all(walked[k].kind == "stair_top" and walked[k + 1].kind == "stair_bottom" for k in downs)
+        assert len(downs) == laps  # one descent a lap
+    assert laps_of(route, 1, True) == route
+    longer = start_survey(scene, SMALL_IMAGES, SurveyConfig(seed=0, laps=2))
+    assert [t.node for t in longer.route] == [t.node for t in laps_of(route, 2, True)]
