@@ -133,6 +133,12 @@ class LoopClosureConfig(BaseModel):
         default=1.0, ge=0,
         description="Added to every odometry edge's information diagonal: the least weight of a motion the "
                     "clouds do not pin (1 / (rad^2 or m^2)).")
+    level_information: float = Field(
+        default=1000.0, ge=0,
+        description="Added to every odometry edge's rotation information about the world's horizontal axes "
+                    "(1 / rad^2; 0: none): a ground robot's odometry keeps the camera's roll and pitch (its level "
+                    "prior), so the edge's tilt is trusted beyond what its clouds pin. Addresses floors drifting "
+                    "up or down across a survey: the optimiser tilted fragments to absorb corrections elsewhere.")
     odometry_information_scale: float = Field(
         default=1.0, gt=0,
         description="Odometry edges' information: this times their fragments' overlap information (point-to-"
@@ -395,6 +401,17 @@ def information(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud
     return np.asarray(J.T @ J, dtype=float)
 
 
+def odometry_edge_information(clouds_information: FloatArray, T_world_prev: FloatArray,
+                              config: LoopClosureConfig) -> FloatArray:
+    """An odometry edge's 6x6 information (rotation, translation; in the previous anchor's camera frame,
+    whose pose is `T_world_prev`): its clouds' plus `information_floor` on every axis, plus
+    `level_information` on the rotations about the world's horizontal axes."""
+    info = np.asarray(clouds_information, dtype=float) + config.information_floor * np.eye(6)
+    up = np.asarray(T_world_prev, dtype=float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    info[:3, :3] += config.level_information * (np.eye(3) - np.outer(up, up))
+    return info
+
+
 def optimise_pose_graph(T_world_node: FloatArray, odometry: list[tuple[FloatArray, FloatArray]],
                         loops: list[LoopEdge], config: LoopClosureConfig) -> tuple[FloatArray, list[LoopEdge]]:
     """Optimised node poses (N, 4, 4) and the loop edges the line process kept.
@@ -515,7 +532,7 @@ class LoopClosure:
             T_prev_new = relative_pose(self.anchors_T_odom[-1], fragment.T_odom_anchor)
             info = c.odometry_information_scale * information(source, self.clouds[-1], T_prev_new,
                                                               c.icp_distances_m[-1], c.information, c.normal_min_dot)
-            self.odometry_edges.append((T_prev_new, info + c.information_floor * np.eye(6)))
+            self.odometry_edges.append((T_prev_new, odometry_edge_information(info, self.anchors_T_odom[-1], c)))
         self.anchors_T_odom.append(fragment.T_odom_anchor)
         self.first_frames.append(fragment.first_frame)
         self.T_world_node.append(T_world_new)
@@ -583,6 +600,7 @@ __all__ = [
     "fragment_cloud",
     "loop_candidates",
     "matched_pairs",
+    "odometry_edge_information",
     "optimise_pose_graph",
     "overlap_fraction",
     "path_lengths_m",

@@ -296,3 +296,21 @@ def test_a_walls_far_face_does_not_match_its_near_face() -> None:
     assert score_alignment(source, target, slid_T, 0.04)[0] > 0.9  # every source point lies on the other face
     assert score_alignment(source, target, slid_T, 0.04, normal_min_dot=0.5)[0] == 0.0
     assert score_alignment(source, target, true_T, 0.04, normal_min_dot=0.5)[0] == 0.0  # 0.1 m apart: nothing shared
+
+
+def test_odometry_edges_trust_the_level_cameras_tilt() -> None:
+    """`LoopClosureConfig.level_information`: rotation information about the world's horizontal axes
+    only (a level camera looking along world x: its y axis points down, so world up is -y)."""
+    from aerrnav.mapping3d.loop_closure import odometry_edge_information
+
+    config = LoopClosureConfig(level_information=1000.0, information_floor=1.0)
+    T_world_cam = np.eye(4)
+    T_world_cam[:3, :3] = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]  # camera z along world x
+    info = odometry_edge_information(np.zeros((6, 6)), T_world_cam, config)
+    up_cam = np.array([0.0, -1.0, 0.0])
+    assert up_cam @ info[:3, :3] @ up_cam == pytest.approx(1.0)  # yaw: the floor only
+    for axis in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])):  # pitch and roll
+        assert axis @ info[:3, :3] @ axis == pytest.approx(1001.0)
+    assert np.allclose(info[3:, 3:], np.eye(3)) and np.allclose(info[:3, 3:], 0.0)
+    assert np.allclose(odometry_edge_information(np.zeros((6, 6)), T_world_cam,
+                                                 config.model_copy(update={"level_information": 0.0})), np.eye(6))
