@@ -8,9 +8,10 @@ Per frame (`LoopClosure.add_frame`):
 
     fragment.add(frame_cloud(depth, K), T_odom)             # frames since the fragment's anchor
     if fragment_done(fragment):                             # enough frames, or moved far enough
-        node = graph.add(fragment, odometry edge to the last node)
+        node = graph.add(fragment, odometry edge to the last node)  # its tilt trusted (level camera)
         for j in loop_candidates(node positions, node):     # earlier, near the current estimate
-            edge = verify_loop(cloud_node, cloud_j, guess)  # ICP (FPFH + RANSAC where that fails)
+            edge = verify_loop(cloud_node, cloud_j, guess)  # ICP (FPFH + RANSAC where that fails),
+                                                            # scored on pairs whose normals agree
         if an edge was added: optimise(graph)               # Levenberg-Marquardt + line process
     return corrected pose of the frame
 
