@@ -112,7 +112,7 @@ def main() -> None:
             print(f"{row['method']:>12}: {row['fps_ratio_to_kiss_icp']:.2f}x kiss-icp's fps, "
                   f"{row['ate_ratio_to_kiss_icp']:.2f}x its ATE")
     print(json.dumps({"sequence": str(sequence), "seed": args.seed, "floors": args.floors, "frames": args.frames,
-                      "depth_noise": args.depth_noise, "ground_truth": truth, "methods": rows}))
+                      "depth_noise": args.depth_noise, "laps": args.laps, "ground_truth": truth, "methods": rows}))
 
 
 if __name__ == "__main__":
