@@ -27,21 +27,6 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
-def tracked(sequence: Path) -> FloatArray:
-    """The `rgbd` odometry's poses (N, 4, 4) of every frame, from the first true pose."""
-    from aerrnav.datasets.sequences import RgbdSequence
-    from aerrnav.mapping3d.pose_tracking import make_tracker
-
-    frames = RgbdSequence.open(sequence)
-    tracker = None
-    poses = []
-    for frame in frames:
-        if tracker is None:
-            tracker = make_tracker("rgbd", frame.T_world_cam)
-        poses.append(tracker.register(frame.rgb, frame.depth_m, frame.K))
-    return np.stack(poses)
-
-
 def replay(sequence: Path, T_odom: FloatArray, overrides: dict[str, object]) -> dict[str, object]:
     """Loop closure over the frames with `T_odom`; its figures against the sequence's true poses."""
     from aerrnav.datasets.sequences import RgbdSequence
@@ -60,6 +45,7 @@ def replay(sequence: Path, T_odom: FloatArray, overrides: dict[str, object]) -> 
         T_true.append(frame.T_world_cam)
         closer.add_frame(frame.depth_m, frame.K, T_odom[k])
     corrected = closer.finish()
+    loops_kept = closer.loops_kept  # the oracle's optimisation below sets its own count
     cpu_ms = 1000.0 * (time.process_time() - t0) / max(n, 1)
     truth = np.stack(T_true)
     first = closer.first_frames
@@ -75,7 +61,7 @@ def replay(sequence: Path, T_odom: FloatArray, overrides: dict[str, object]) -> 
     loops_ate = absolute_trajectory_error(corrected, truth)["rmse_m"]
     return {"frames": n, "odometry_ate_m": odometry_ate, "loops_ate_m": loops_ate,
             "ate_ratio_to_odometry": loops_ate / odometry_ate if odometry_ate > 0 else None,
-            "loops_found": closer.loops_found, "loops_kept": closer.loops_kept,
+            "loops_found": closer.loops_found, "loops_kept": loops_kept,
             "edges_off_over_5cm": int(sum(m > 0.05 for m in off_m)),
             "edge_error_median_m": float(np.median(off_m)) if off_m else None,
             "oracle_edges_ate_m": absolute_trajectory_error(oracle, truth)["rmse_m"],
@@ -95,12 +81,13 @@ def main() -> None:
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from aerrnav.mapping3d.trajectory import read_tum_trajectory
-    from odometry import record  # benchmarks/odometry.py, beside this script
+    from odometry import record, sequence_name  # benchmarks/odometry.py, beside this script
+    from odometry_drift import track  # benchmarks/odometry_drift.py
 
-    name = f"house{args.seed}_{args.floors}f_{args.frames}_320x240" + (f"_laps{args.laps}" if args.laps > 1 else "")
+    name = sequence_name(args.seed, args.floors, args.frames, 320, 240, False, args.laps)
     sequence = args.sequence or record(args.out / "sequences" / name, args.seed, args.floors, args.frames, 320, 240,
                                        False, args.laps)
-    T_odom = read_tum_trajectory(args.trajectory)[1] if args.trajectory else tracked(sequence)
+    T_odom = read_tum_trajectory(args.trajectory)[1] if args.trajectory else track(sequence, "rgbd", None)["T_est"]
     row = replay(sequence, T_odom, json.loads(args.config))
     print(f"odometry ATE {row['odometry_ate_m']:.3f} m; with loops {row['loops_ate_m']:.3f} m "
           f"({row['ate_ratio_to_odometry']:.2f}x); loops found {row['loops_found']}, kept {row['loops_kept']}, "

@@ -40,6 +40,13 @@ def record(path: Path, seed: int, floors: int, frames: int, width_px: int, heigh
     return path
 
 
+def sequence_name(seed: int, floors: int, frames: int, width_px: int, height_px: int, depth_noise: bool,
+                  laps: int = 1) -> str:
+    """The folder name a survey of these settings is recorded under (below `--out`/sequences)."""
+    return (f"house{seed}_{floors}f_{frames}_{width_px}x{height_px}" + ("_noisy" if depth_noise else "")
+            + (f"_laps{laps}" if laps > 1 else ""))
+
+
 def map_once(sequence: Path, out: Path, method: str | None, frames: int) -> dict[str, object]:
     """Map the sequence with the recorded poses (method None) or with `method` (`NAME+loops`:
     with loop closure, as `aerr-nav map --odometry NAME --loop-closure`); the figures."""
@@ -92,8 +99,7 @@ def main() -> None:
     import open3d as o3d
 
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-    name = f"house{args.seed}_{args.floors}f_{args.frames}_{args.width}x{args.height}" + (
-        "_noisy" if args.depth_noise else "") + (f"_laps{args.laps}" if args.laps > 1 else "")
+    name = sequence_name(args.seed, args.floors, args.frames, args.width, args.height, args.depth_noise, args.laps)
     sequence = args.sequence or record(args.out / "sequences" / name, args.seed, args.floors, args.frames,
                                        args.width, args.height, args.depth_noise, args.laps)
     truth = map_once(sequence, args.out / name / "ground_truth", None, args.frames + 1)
