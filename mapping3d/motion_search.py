@@ -152,6 +152,53 @@ def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours
     return np.where(overlap >= min_overlap * points_cur.shape[0], agree / np.maximum(overlap, 1), 0.0)
 
 
+def sample_pixels(depth_m: NDArray[np.floating], rgb: NDArray[np.uint8], K: FloatArray,
+                  step_px: int) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.float32]]:
+    """Every `step_px`-th pixel of a frame (from the centre of each block), depth or not: its
+    camera-frame point (N, 3; the ray at z = 1 where the pixel has no depth), whether it has
+    depth (N,), and its colour (N, 3) in [0, 1]."""
+    start = step_px // 2
+    v, u = np.mgrid[start:depth_m.shape[0]:step_px, start:depth_m.shape[1]:step_px]
+    v, u = v.ravel(), u.ravel()
+    z = np.asarray(depth_m, dtype=np.float64)[v, u]
+    has_depth = np.isfinite(z) & (z > 0)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))], axis=1)
+    points_cam = rays * np.where(has_depth, z, 1.0)[:, None]
+    return points_cam, has_depth, rgb[v, u].astype(np.float32) / 255.0
+
+
+def photometric_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, has_depth: NDArray[np.bool_],
+                          colours_cur: NDArray[np.float32], colour_prev: NDArray[np.float32], K: FloatArray,
+                          colour_tolerance: float, min_overlap: float = 0.2) -> FloatArray:
+    """(M,) fraction of the current frame's sampled pixels (`sample_pixels`) that each candidate
+    T_prev_cur (M, 4, 4) carries onto a previous pixel of matching colour, among those it carries
+    inside the previous image (0 where fewer than `min_overlap` land inside). A pixel with depth
+    moves as its point; one without (nearer or farther than the sensor's range) moves by the
+    rotation alone, as a point at infinity.
+
+    Why: `projective_agreement` reads only pixels with depth in both frames. Turning in place
+    next to walls nearer than the sensor's minimum range, the true turn can carry the few pixels
+    with depth out of the previous view, and a wrong turn that lays one bare wall onto another
+    then wins; the colours of the pixels without depth still refute it."""
+    if len(points_cur) == 0:
+        return np.zeros(len(T_prev_cur))
+    KR = (K @ T_prev_cur[:, :3, :3]).astype(np.float32)
+    pixels = np.matmul(KR, points_cur.T.astype(np.float32))  # (M, 3, N)
+    pixels += (T_prev_cur[:, :3, 3] @ K.T).astype(np.float32)[:, :, None] * has_depth[None, None, :]
+    z = pixels[:, 2]
+    in_front = z > 1e-3
+    z_safe = np.where(in_front, z, 1.0)
+    u = np.rint(pixels[:, 0] / z_safe).astype(np.int64)
+    v = np.rint(pixels[:, 1] / z_safe).astype(np.int64)
+    height, width = colour_prev.shape[:2]
+    inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    difference = np.abs(colour_prev.reshape(-1, 3)[np.where(inside, v * width + u, 0)] - colours_cur[None])
+    agree = inside & (difference[..., 0] < colour_tolerance) & (difference[..., 1] < colour_tolerance) & (
+        difference[..., 2] < colour_tolerance)  # three compares: a max over the last axis is ~3x slower
+    overlap = inside.sum(axis=1)
+    return np.where(overlap >= min_overlap * len(points_cur), agree.sum(axis=1) / np.maximum(overlap, 1), 0.0)
+
+
 def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floating], rgb_cur: NDArray[np.uint8],
                    depth_cur_m: NDArray[np.floating], K: FloatArray, config: MotionSearchConfig,
                    extra_candidates: FloatArray | None = None,
@@ -224,8 +271,10 @@ __all__ = [
     "candidate_motions",
     "distinct_hypotheses",
     "distinct_translations",
+    "photometric_agreement",
     "projective_agreement",
     "ranked_motions",
+    "sample_pixels",
     "sample_points",
     "search_motion",
     "shrink_rgbd",

@@ -44,6 +44,7 @@ free directions put.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -54,8 +55,10 @@ from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
     distinct_hypotheses,
     distinct_translations,
+    photometric_agreement,
     projective_agreement,
     ranked_motions,
+    sample_pixels,
     sample_points,
     shrink_rgbd,
 )
@@ -205,6 +208,20 @@ class RgbdOdometryConfig(BaseModel):
         default=15.0, ge=0, description="A further guess is turned at least this from those before it (deg).")
     hypothesis_min_score: float = Field(
         default=0.7, ge=0, le=1, description="A further guess scores at least this fraction of the best's.")
+    photometric_check: bool = Field(
+        default=True,
+        description="The search's best motion by the colours of every pixel, with or without depth "
+                    "(motion_search.photometric_agreement), is refined as a further guess where it turns from the "
+                    "others, and the check drops candidates whose colours agree `photometric_margin` less than the "
+                    "best candidate's. It addresses turns in place beside walls nearer than the sensor's minimum "
+                    "range, where the pixels with depth cannot tell the true turn from one laying a bare wall onto "
+                    "another.")
+    photometric_margin: float = Field(
+        default=0.15, ge=0, le=1,
+        description="Candidates whose colour agreement is this much below the best's are dropped (fraction of the "
+                    "pixels in view; the true motion was within 0.10 of the search's best on every frame of the "
+                    "surveys of docs/BENCHMARKS.md, issue 19).")
+    photometric_step_px: int = Field(default=6, ge=1, description="The colour check reads every n-th pixel (px).")
 
 
 def tensor(array: NDArray[np.generic]) -> o3c.Tensor:
@@ -374,6 +391,8 @@ class RgbdOdometry:
             rgb_prev, depth_prev, image_prev, levels_prev = self._previous
             previous, current = (rgb_prev, depth_prev), (rgb, depth_m)
             steps: tuple[FloatArray, ...] = ()
+            raw = np.zeros((0, 4, 4))  # guesses offered to the check unrefined as well
+            photometric = None
             if c.initial_motion == "search":
                 extras = self.T_prev_cur_last[None]
                 if c.prior_candidates:
@@ -382,6 +401,15 @@ class RgbdOdometry:
                                                 c.search_tie_score)
                 guesses = distinct_hypotheses(ranked, scores, c.hypotheses, c.hypothesis_min_turn_deg,
                                               c.hypothesis_min_score)
+                if c.photometric_check:
+                    photometric = self._photometric_scorer(rgb_prev, rgb, depth_m, K)
+                    turns = ranked[np.abs(ranked[:, :3, 3]).max(axis=1) == 0]  # in place: the colours tell turns apart
+                    agreement = photometric(np.concatenate([guesses[:1], turns]))
+                    best = turns[int(np.argmax(agreement[1:]))] if len(turns) else guesses[0]
+                    refuted = agreement.max() - agreement[0] > c.photometric_margin
+                    turned = np.array([angle_deg(G[:3, :3].T @ best[:3, :3]) for G in guesses])
+                    if refuted and turned.min() >= c.hypothesis_min_turn_deg:
+                        guesses, raw = np.concatenate([guesses, best[None]]), best[None]
                 if c.translations > 0:
                     steps = tuple(distinct_translations(ranked, scores, c.translations, c.translation_min_distance_m,
                                                         c.translation_min_score))
@@ -396,7 +424,10 @@ class RgbdOdometry:
             else:
                 prior = self._prior(refined[0])
                 variants = np.concatenate([translation_variants(T, (self.T_prev_cur_last, self._prior(T), guess, *steps))
-                                           for T, guess in zip(refined, guesses, strict=True)])
+                                           for T, guess in zip(refined, guesses, strict=True)] + [raw])
+                if photometric is not None and len(raw):
+                    agreement = photometric(variants)
+                    variants = variants[agreement >= agreement.max() - c.photometric_margin]
                 T_prev_cur = most_supported(variants, previous, current, K, c.search, c.check_shrink_px,
                                             c.check_points, prior, c.prior_tie_score, c.check_of_overlap)
                 moved_off = min(float(np.abs(T_prev_cur - T).max()) for T in refined) > 1e-6
@@ -418,6 +449,16 @@ class RgbdOdometry:
             self._file_ground(self.ground, levels)
         self._previous = (rgb, depth_m, image, levels)
         return self.T_world_cam
+
+    def _photometric_scorer(self, rgb_prev: NDArray[np.uint8], rgb: NDArray[np.uint8], depth_m: NDArray[np.floating],
+                            K: FloatArray) -> Callable[[FloatArray], FloatArray]:
+        """Candidates T_prev_cur (M, 4, 4) -> their colour agreement over every
+        `photometric_step_px`-th pixel of this frame (motion_search.photometric_agreement)."""
+        c = self.config
+        points_cur, has_depth, colours_cur = sample_pixels(depth_m, rgb, K, c.photometric_step_px)
+        colour_prev = rgb_prev.astype(np.float32) / 255.0
+        return lambda candidates: photometric_agreement(candidates, points_cur, has_depth, colours_cur, colour_prev, K,
+                                                        c.search.colour_tolerance)
 
     def _file_ground(self, ground: GroundHeights, levels: DepthLevels) -> None:
         """The frame's surfaces into `ground`, at the pose just estimated; its plane target at

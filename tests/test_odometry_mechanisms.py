@@ -173,3 +173,32 @@ def test_the_search_gives_near_ties_to_the_extra_candidates() -> None:
         ranked, scores = ranked_motions(grey, depth, grey, depth, K, config, extra[None], extra_tie_score=tie)
         assert np.allclose(ranked[0], extra) == first, (tie, scores[:3])
         assert (scores[0] < scores.max()) == first  # the extra keeps its true score, not the bonus
+
+
+def test_photometric_agreement_moves_pixels_without_depth_by_the_turn_alone() -> None:
+    from aerrnav.mapping3d.motion_search import photometric_agreement, sample_pixels
+
+    # Vertical colour bands fixed to directions (at infinity): a turn in place moves them, a
+    # slide does not; pixels with no depth are scored all the same.
+    def bands(yaw_deg: float) -> np.ndarray:
+        u = np.arange(80)
+        azimuth_deg = np.degrees(np.arctan((u - K[0, 2]) / K[0, 0])) - yaw_deg  # turning left moves the view left
+        rgb = np.zeros((60, 80, 3), np.uint8)
+        rgb[:, :, 0] = np.where((np.floor(azimuth_deg / 4.0) % 2) == 0, 255, 0)[None, :]
+        return rgb
+
+    depth_none = np.zeros((60, 80), np.float32)
+    points, has_depth, colours = sample_pixels(depth_none, bands(10.0), K, 2)
+    assert not has_depth.any() and np.allclose(points[:, 2], 1.0)
+    candidates = np.stack([motion((0, 0, 0), 10.0), motion((0.5, 0.0, 0.3), 10.0), motion((0, 0, 0), 0.0),
+                           motion((0, 0, 0), 6.0)])
+    scores = photometric_agreement(candidates, points, has_depth, colours, bands(0.0).astype(np.float32) / 255.0, K,
+                                   0.08)
+    assert scores[0] > 0.95 and scores[1] == pytest.approx(scores[0])  # a slide moves no point at infinity
+    assert scores[2] < 0.8 and scores[3] < 0.8
+    # With depth, the slide moves the pixels and no longer agrees.
+    points, has_depth, colours = sample_pixels(np.full((60, 80), 2.0, np.float32), bands(10.0), K, 2)
+    assert has_depth.all()
+    moved = photometric_agreement(candidates[:2], points, has_depth, colours, bands(0.0).astype(np.float32) / 255.0,
+                                  K, 0.08)
+    assert moved[1] < moved[0] - 0.2

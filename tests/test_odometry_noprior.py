@@ -219,3 +219,26 @@ def test_map_cli_rejects_an_unknown_odometry_method(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["map", str(tmp_path), "--odometry", "orb_slam"])
     assert result.exit_code != 0
     assert "rgbd, model, kiss_icp" in result.output
+
+
+@pytest.mark.parametrize(("photometric_check", "max_error_deg"), [(True, 2.0), (False, None)])
+def test_a_turn_beside_walls_nearer_than_the_sensors_range(photometric_check: bool, max_error_deg: float | None) -> None:
+    # A 30 deg turn in place where most of both views is a wall nearer than the sensor's minimum
+    # range (no depth): the true turn carries the pixels with depth out of the previous view,
+    # and a turn laying one bare wall onto another wins among them. The colours of every pixel
+    # tell (photometric_check); without them the turn is taken about 90 deg wrong.
+    from aerrnav.datasets.env import Pose
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+    from aerrnav.datasets.simulator import EmbeddedSim, SimConfig
+    from aerrnav.mapping3d.rgbd_odometry import RgbdOdometry, RgbdOdometryConfig
+
+    sim = EmbeddedSim(generate_house(11, HouseConfig(n_floors=(3, 3))), SimConfig(width_px=320, height_px=240))
+    views = [sim.render_pose(Pose((3.583, 5.5745, 0.0), yaw_rad)) for yaw_rad in (math.radians(120), math.radians(150))]
+    assert all(0.2 < (o.depth_m > 0).mean() < 0.6 for o in views)  # half or more of each view has no depth
+    odometry = RgbdOdometry(RgbdOdometryConfig(photometric_check=photometric_check), views[0].T_world_cam)
+    T_est = [odometry.register(o.rgb, o.depth_m, o.K) for o in views][-1]
+    error_deg = float(rotation_angle_deg((np.linalg.inv(views[1].T_world_cam) @ T_est)[:3, :3]))
+    if max_error_deg is not None:
+        assert error_deg < max_error_deg
+    else:
+        assert error_deg > 45.0  # the failure the check addresses, on this view
