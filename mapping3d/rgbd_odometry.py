@@ -6,9 +6,11 @@ Per frame (`RgbdOdometry.register`):
     depth = bilateral_inverse_depth(depth)                              # with `depth_filter_px` (on)
     ranked = ranked_motions(previous frame, this frame)                # coarse search (or constant velocity / identity)
     guesses = distinct_hypotheses(ranked) + the best distinct step      # `hypotheses` turns, `step_hypotheses` steps
+    guesses += the best turn by every pixel's colour, where it refutes the first  # `photometric_check`
     refined = [dense_solve(cur -> prev, from g) for g in guesses]       # damped_align (4 px, 2 px) or Open3D's
     steps = distinct_translations(ranked) + (last motion, robot prior)           # distinct moves
-    T_prev_cur = most_supported(translation_variants(refined, guesses + steps), prior)  # no unsupported slide
+    variants = translation_variants(refined, guesses + steps)    # less those the colours refute, with that guess
+    T_prev_cur = most_supported(variants, prior)                        # no unsupported slide
     T_prev_cur = most_supported(dense_solve(from T_prev_cur), T_prev_cur)  # with `rerefine` (off)
     T_prev_cur = damped_point_to_plane(from T_prev_cur, anchored at the prior)  # free directions: the prior's
     T_world_cam = T_world_prev @ T_prev_cur
@@ -20,7 +22,8 @@ pixels exactly onto pixel centres while any other motion resamples the edges. Ca
 within `prior_tie_score` of the best are tied, and the tie goes to the one nearest the robot
 motion prior (`motion_prior`). The last step (`anchor_to_prior`) settles what neither the check
 nor the depth can: a damped point-to-plane solve from the kept motion, anchored at the prior
-(the kept rotation, the prior's translation, level in the world with `prior_level`), so a
+(the kept rotation, the prior's translation, level in the world with `prior_level`, at the median of the recent
+strides with `prior_stride_frames`), so a
 translation the depth leaves free (along a corridor, along a wall filling the view, up a
 wall) ends at the prior's and one it fixes comes from the depth. With `prior_ground` the prior
 rises where the ground seen under the new position (from earlier frames, ground_heights.py) is
@@ -44,6 +47,7 @@ free directions put.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal
 
@@ -199,6 +203,12 @@ class RgbdOdometryConfig(BaseModel):
         description="The search also scores the motion prior's straight motion, and it raised and lowered by each "
                     "of the search's `up_m` (`prior_search_candidates`): a flight's step after a level one, at "
                     "the robot's own stride rather than the grid's.")
+    prior_stride_frames: int = Field(
+        default=9, ge=0,
+        description="Unicycle prior: it moves on by the median length of the last this many straight motions, in "
+                    "the last one's direction (count; 0: by the last one's length). It addresses corridors whose end "
+                    "is out of range: the depth leaves the step free there, and a prior that is the last estimate "
+                    "shrinks a little with every step taken short.")
     turn_min_deg: float = Field(
         default=10.0, ge=0, description="Unicycle prior: a motion turning more than this is a turn in place (deg).")
     hypotheses: int = Field(
@@ -341,6 +351,25 @@ def angle_deg(R: FloatArray) -> float:
     return float(np.degrees(np.linalg.norm(so3_log(np.asarray(R, dtype=float)))))
 
 
+def level_length_m(t: FloatArray, up: FloatArray) -> float:
+    """Length (m) of the translation `t`'s part perpendicular to the unit vector `up` (same frame)."""
+    t = np.asarray(t, dtype=float)
+    return float(np.linalg.norm(t - float(t @ up) * np.asarray(up, dtype=float)))
+
+
+def typical_stride(T_straight: FloatArray, stride_m: float, up: FloatArray) -> FloatArray:
+    """`T_straight` (4x4) with the level part of its translation (perpendicular to the unit `up`,
+    the world's up in its camera frame) made `stride_m` long and its rise kept; unchanged where
+    it has no level part to scale. Level: a flight's steps are no longer strides than the floor's."""
+    straight = np.array(T_straight, dtype=float)
+    t = straight[:3, 3]
+    rise = float(t @ up) * np.asarray(up, dtype=float)
+    length_m = float(np.linalg.norm(t - rise))
+    if length_m > 1e-3:
+        straight[:3, 3] = rise + (t - rise) * stride_m / length_m
+    return straight
+
+
 def translation_variants(T_prev_cur: FloatArray, alternatives: tuple[FloatArray, ...]) -> FloatArray:
     """(len(alternatives) + 1, 4, 4): `T_prev_cur`'s rotation with each alternative's translation,
     then with its own.
@@ -375,6 +404,7 @@ class RgbdOdometry:
         self.failed_frames = 0
         self._previous: _Frame | None = None
         self.ground = GroundHeights() if self.config.prior_ground else None
+        self._strides_m: deque[float] = deque(maxlen=max(self.config.prior_stride_frames, 1))  # straight motions' lengths
 
     def register(self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating], K: FloatArray) -> FloatArray:
         """Register one frame (rgb (H, W, 3) uint8, depth_m (H, W) m, K 3x3); returns its T_world_cam.
@@ -441,14 +471,22 @@ class RgbdOdometry:
             elif c.anchor_to_prior:
                 T_prev_cur = anchor_step(levels.points(c.fallback_shrink_px), levels_prev.target(c.fallback_shrink_px),
                                          T_prev_cur, self._prior(T_prev_cur), c.anchor_damping, c.depth_outlier_m)
-            self.T_world_cam = self.T_world_cam @ T_prev_cur
-            self.T_prev_cur_last = T_prev_cur
             if angle_deg(T_prev_cur[:3, :3]) <= c.turn_min_deg:
                 self.T_last_straight = T_prev_cur
+                self._strides_m.append(level_length_m(T_prev_cur[:3, 3], self.T_world_cam[2, :3]))
+            self.T_world_cam = self.T_world_cam @ T_prev_cur
+            self.T_prev_cur_last = T_prev_cur
         if self.ground is not None:
             self._file_ground(self.ground, levels)
         self._previous = (rgb, depth_m, image, levels)
         return self.T_world_cam
+
+    def _typical_straight(self) -> FloatArray:
+        """The last straight motion at the median stride of the last `prior_stride_frames`
+        (`typical_stride`; unchanged with the setting 0)."""
+        if self.config.prior_stride_frames == 0 or not self._strides_m:
+            return self.T_last_straight
+        return typical_stride(self.T_last_straight, float(np.median(self._strides_m)), self.T_world_cam[2, :3])
 
     def _photometric_scorer(self, rgb_prev: NDArray[np.uint8], rgb: NDArray[np.uint8], depth_m: NDArray[np.floating],
                             K: FloatArray) -> Callable[[FloatArray], FloatArray]:
@@ -480,7 +518,7 @@ class RgbdOdometry:
             prior[:3, 3] = self.T_prev_cur_last[:3, 3]
             return prior
         up_prev = self.T_world_cam[2, :3] if self.config.prior_level else None  # R_world_cam^T (0, 0, 1)
-        prior = unicycle_prior(T_prev_cur, self.T_last_straight, self.config.turn_min_deg, up_prev)
+        prior = unicycle_prior(T_prev_cur, self._typical_straight(), self.config.turn_min_deg, up_prev)
         if self.ground is not None and up_prev is not None:
             camera_xyz = (self.T_world_cam @ prior)[:3, 3]
             prior[:3, 3] += rise_to_ground_m(self.ground, camera_xyz, self.config.ground_max_rise_m) * up_prev
@@ -531,11 +569,13 @@ __all__ = [
     "angle_deg",
     "initial_motions",
     "initial_pose",
+    "level_length_m",
     "most_supported",
     "prior_search_candidates",
     "rgbd_image",
     "tensor",
     "translation_variants",
     "turn_about",
+    "typical_stride",
     "unicycle_prior",
 ]

@@ -202,3 +202,16 @@ def test_photometric_agreement_moves_pixels_without_depth_by_the_turn_alone() ->
     moved = photometric_agreement(candidates[:2], points, has_depth, colours, bands(0.0).astype(np.float32) / 255.0,
                                   K, 0.08)
     assert moved[1] < moved[0] - 0.2
+
+
+def test_typical_stride_keeps_the_direction_and_the_rise() -> None:
+    from aerrnav.mapping3d.rgbd_odometry import level_length_m, typical_stride
+
+    up = np.array([0.0, -1.0, 0.0])  # a level camera: up is -y
+    short = motion((0.0, 0.0, 0.1))  # a step the depth left free, taken short
+    assert np.allclose(typical_stride(short, 0.25, up)[:3, 3], [0.0, 0.0, 0.25])
+    flight_step = motion((0.0, -0.17, 0.25))  # up a tread: the rise is not stride
+    assert level_length_m(flight_step[:3, 3], up) == pytest.approx(0.25)
+    assert np.allclose(typical_stride(flight_step, 0.2, up)[:3, 3], [0.0, -0.17, 0.2])
+    assert np.allclose(typical_stride(np.eye(4), 0.25, up), np.eye(4))  # no direction to move on in
+
