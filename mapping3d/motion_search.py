@@ -106,6 +106,22 @@ def candidate_motions(yaw_deg: NDArray[np.floating], forward_m: NDArray[np.float
     return T
 
 
+def levelled(T_prev_cur: FloatArray, up_cam: FloatArray) -> FloatArray:
+    """Motions T_prev_cur (M, 4, 4) of a level camera made those of a camera whose up in the world
+    is `up_cam` (the world's up in the camera frame, unit): turns about the world's up, moves
+    level in the world. The motions are conjugated by the least rotation C taking the level
+    camera's up (-y) onto `up_cam`: C T C^-1 (a camera tilted down a flight turns about the
+    vertical, not about its own y axis)."""
+    a, b = np.array([0.0, -1.0, 0.0]), np.asarray(up_cam, dtype=float) / np.linalg.norm(up_cam)
+    v, cos = np.cross(a, b), float(a @ b)
+    if np.linalg.norm(v) < 1e-9:
+        return np.asarray(T_prev_cur, dtype=float)  # level already (a camera upside down is not levelled)
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    C = np.eye(4)
+    C[:3, :3] = np.eye(3) + vx + vx @ vx / (1.0 + cos)
+    return np.asarray(C @ np.asarray(T_prev_cur, dtype=float) @ C.T, dtype=float)  # C.T: C's inverse (a rotation)
+
+
 def tilt_motions(pitch_deg: NDArray[np.floating]) -> FloatArray:
     """(len(pitch), 4, 4) motions T_prev_cur tilting in place by each pitch (deg, about the
     camera's x axis; positive: the optical axis tilts towards +y, down in the image)."""
@@ -202,22 +218,30 @@ def photometric_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, has_de
 def ranked_motions(rgb_prev: NDArray[np.uint8], depth_prev_m: NDArray[np.floating], rgb_cur: NDArray[np.uint8],
                    depth_cur_m: NDArray[np.floating], K: FloatArray, config: MotionSearchConfig,
                    extra_candidates: FloatArray | None = None,
-                   extra_tie_score: float = 0.0) -> tuple[FloatArray, FloatArray]:
+                   extra_tie_score: float = 0.0, up_cam: FloatArray | None = None,
+                   before: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Every T_prev_cur of the grid (plus `extra_candidates`, (E, 4, 4), such as the last motion),
     best first, (M, 4, 4), and their scores (M,); all score 0 when the current frame has no depth.
     An extra candidate ranks ahead of grid motions that score less than `extra_tie_score` above it
     (fraction of points; the scores returned are unchanged): in a bare room whose walls look alike
-    under many motions, a wrong one can score a few percent of the points above the true one."""
+    under many motions, a wrong one can score a few percent of the points above the true one.
+    With `up_cam` (the world's up in the previous camera's frame) the grid's turns and moves are
+    `levelled` (the tilts in place stay about the camera's x axis). With `before` (4x4: a motion
+    already made since the previous frame) the grid's motions follow it: before @ T."""
     depth_prev, colour_prev, K_prev = shrink_rgbd(rgb_prev, depth_prev_m, K, config.previous_shrink_px)
     depth_cur, colour_cur, K_small = shrink_rgbd(rgb_cur, depth_cur_m, K, config.shrink_px)
     points_cur, colours_cur = sample_points(depth_cur, colour_cur, K_small, config.max_points)
     n_yaw = int(np.floor(config.max_yaw_deg / config.yaw_step_deg))
     yaw_deg = config.yaw_step_deg * np.arange(-n_yaw, n_yaw + 1)
     candidates = candidate_motions(yaw_deg, np.array(config.forward_m), np.array(config.up_m))
+    if up_cam is not None:
+        candidates = levelled(candidates, up_cam)
     n_pitch = int(np.floor(config.max_pitch_deg / config.yaw_step_deg))
     if n_pitch > 0:
         pitch_deg = config.yaw_step_deg * np.concatenate([np.arange(-n_pitch, 0), np.arange(1, n_pitch + 1)])
         candidates = np.concatenate([candidates, tilt_motions(pitch_deg)])
+    if before is not None:
+        candidates = np.asarray(before, dtype=float) @ candidates
     extras = np.zeros((0, 4, 4)) if extra_candidates is None else np.asarray(extra_candidates, dtype=float).reshape(-1, 4, 4)
     candidates = np.concatenate([extras, candidates])
     scores = projective_agreement(candidates, points_cur, colours_cur, depth_prev, colour_prev, K_prev, config)
@@ -271,6 +295,7 @@ __all__ = [
     "candidate_motions",
     "distinct_hypotheses",
     "distinct_translations",
+    "levelled",
     "photometric_agreement",
     "projective_agreement",
     "ranked_motions",

@@ -218,6 +218,26 @@ class RgbdOdometryConfig(BaseModel):
         default=15.0, ge=0, description="A further guess is turned at least this from those before it (deg).")
     hypothesis_min_score: float = Field(
         default=0.7, ge=0, le=1, description="A further guess scores at least this fraction of the best's.")
+    blank_max_valid: float = Field(
+        default=0.02, ge=0, le=1,
+        description="A frame with less valid depth than this (fraction of pixels) is registered but not registered "
+                    "onto: the next frame registers onto the last frame with more, through the motion estimated "
+                    "since (0: off). It addresses a turn or step after a frame facing a bare wall nearer than the "
+                    "sensor's range, where nothing in that frame tells the motion.")
+    blank_max_turn_deg: float = Field(
+        default=15.0, ge=0,
+        description="... unless the motion estimated for the blank frame turned more than this (deg): the next frame "
+                    "would then overlap the last seen too little, and is registered onto the blank one.")
+    level_search_min_tilt_deg: float = Field(
+        default=5.0, ge=0,
+        description="The search is levelled (`level_search`) only where the camera is tilted more than this from level "
+                    "(deg): a degree of tilt in the estimated pose must not turn a level camera's grid.")
+    level_search: bool = Field(
+        default=True,
+        description="The search's turns are about the world's up and its moves level in the world, as the pose so "
+                    "far has the camera (motion_search.levelled), not about and along the camera's own axes. It "
+                    "addresses turns in place with the camera tilted (looking down a flight), which the camera's "
+                    "own yaw grid offers only as a turn and a roll together.")
     photometric_check: bool = Field(
         default=True,
         description="The search's best motion by the colours of every pixel, with or without depth "
@@ -402,7 +422,8 @@ class RgbdOdometry:
         self.T_last_straight = np.eye(4)  # the last motion that did not turn (unicycle prior)
         self.frames = 0
         self.failed_frames = 0
-        self._previous: _Frame | None = None
+        self._previous: _Frame | None = None  # the frame the next registers onto (the last not blank)
+        self._since_reference = np.eye(4)  # T_ref_prev: the motion since that frame (identity: it is the last)
         self.ground = GroundHeights() if self.config.prior_ground else None
         self._strides_m: deque[float] = deque(maxlen=max(self.config.prior_stride_frames, 1))  # straight motions' lengths
 
@@ -419,16 +440,22 @@ class RgbdOdometry:
         levels = DepthLevels(depth_m, K, c.check_points, c.normal_step_px)
         if self._previous is not None:
             rgb_prev, depth_prev, image_prev, levels_prev = self._previous
+            before = self._since_reference  # T_ref_prev: identity unless the previous frame was blank
+            last = before @ self.T_prev_cur_last
+
+            def prior_of(T_ref_cur: FloatArray) -> FloatArray:
+                return before @ self._prior(np.linalg.inv(before) @ T_ref_cur)
             previous, current = (rgb_prev, depth_prev), (rgb, depth_m)
             steps: tuple[FloatArray, ...] = ()
             raw = np.zeros((0, 4, 4))  # guesses offered to the check unrefined as well
             photometric = None
+            up_ref = (self.T_world_cam @ np.linalg.inv(before))[2, :3]  # the world's up in the reference camera
             if c.initial_motion == "search":
-                extras = self.T_prev_cur_last[None]
+                extras = last[None]
                 if c.prior_candidates:
-                    extras = np.concatenate([extras, prior_search_candidates(self._prior(np.eye(4)), c.search.up_m)])
+                    extras = np.concatenate([extras, before @ prior_search_candidates(self._prior(np.eye(4)), c.search.up_m)])
                 ranked, scores = ranked_motions(rgb_prev, depth_prev, rgb, depth_m, K, c.search, extras,
-                                                c.search_tie_score)
+                                                c.search_tie_score, up_ref if self._levelling(up_ref) else None, before)
                 guesses = distinct_hypotheses(ranked, scores, c.hypotheses, c.hypothesis_min_turn_deg,
                                               c.hypothesis_min_score)
                 if c.photometric_check:
@@ -447,13 +474,13 @@ class RgbdOdometry:
                              >= c.translation_min_distance_m]
                     guesses = np.concatenate([guesses, np.array(apart[:c.step_hypotheses]).reshape(-1, 4, 4)])
             else:
-                guesses = initial_motions(c.initial_motion, previous, current, K, self.T_prev_cur_last, c.search)
+                guesses = initial_motions(c.initial_motion, previous, current, K, last, c.search)
             refined = [self._refine(image, image_prev, K, guess, levels, levels_prev) for guess in guesses]
             if c.check_shrink_px is None:
                 T_prev_cur = refined[0]
             else:
-                prior = self._prior(refined[0])
-                variants = np.concatenate([translation_variants(T, (self.T_prev_cur_last, self._prior(T), guess, *steps))
+                prior = prior_of(refined[0])
+                variants = np.concatenate([translation_variants(T, (last, prior_of(T), guess, *steps))
                                            for T, guess in zip(refined, guesses, strict=True)] + [raw])
                 if photometric is not None and len(raw):
                     agreement = photometric(variants)
@@ -467,10 +494,11 @@ class RgbdOdometry:
                                                 c.check_shrink_px, c.check_points, of_overlap=c.check_of_overlap)
             if c.anchor_to_prior and c.anchor_residuals:
                 T_prev_cur = damped_align(levels, levels_prev, T_prev_cur, self._one_level, c.anchor_damping,
-                                          self._prior(T_prev_cur), c.damped_tolerance)
+                                          prior_of(T_prev_cur), c.damped_tolerance)
             elif c.anchor_to_prior:
                 T_prev_cur = anchor_step(levels.points(c.fallback_shrink_px), levels_prev.target(c.fallback_shrink_px),
-                                         T_prev_cur, self._prior(T_prev_cur), c.anchor_damping, c.depth_outlier_m)
+                                         T_prev_cur, prior_of(T_prev_cur), c.anchor_damping, c.depth_outlier_m)
+            T_prev_cur = np.linalg.inv(before) @ T_prev_cur  # the pipeline above estimated T_ref_cur
             if angle_deg(T_prev_cur[:3, :3]) <= c.turn_min_deg:
                 self.T_last_straight = T_prev_cur
                 self._strides_m.append(level_length_m(T_prev_cur[:3, 3], self.T_world_cam[2, :3]))
@@ -478,8 +506,17 @@ class RgbdOdometry:
             self.T_prev_cur_last = T_prev_cur
         if self.ground is not None:
             self._file_ground(self.ground, levels)
-        self._previous = (rgb, depth_m, image, levels)
+        skip = angle_deg(self.T_prev_cur_last[:3, :3]) <= c.blank_max_turn_deg  # else too little overlap is left
+        if self._previous is not None and float(np.mean(depth_m > 0)) < c.blank_max_valid and skip:
+            self._since_reference = self._since_reference @ self.T_prev_cur_last  # the next registers onto the last seen
+        else:
+            self._previous, self._since_reference = (rgb, depth_m, image, levels), np.eye(4)
         return self.T_world_cam
+
+    def _levelling(self, up_cam: FloatArray) -> bool:
+        """Whether the search is levelled for a camera whose world up is `up_cam` (camera frame)."""
+        tilt_deg = float(np.degrees(np.arccos(np.clip(-float(up_cam[1]), -1.0, 1.0))))
+        return self.config.level_search and tilt_deg > self.config.level_search_min_tilt_deg
 
     def _typical_straight(self) -> FloatArray:
         """The last straight motion at the median stride of the last `prior_stride_frames`

@@ -215,3 +215,17 @@ def test_typical_stride_keeps_the_direction_and_the_rise() -> None:
     assert np.allclose(typical_stride(flight_step, 0.2, up)[:3, 3], [0.0, -0.17, 0.2])
     assert np.allclose(typical_stride(np.eye(4), 0.25, up), np.eye(4))  # no direction to move on in
 
+
+
+def test_levelled_motions_turn_about_the_worlds_up_of_a_tilted_camera() -> None:
+    from aerrnav.mapping3d.motion_search import levelled
+
+    T_world_cam = _tilted(30.0)  # looking down 30 deg (the camera-like world of tests/planes: up is -y)
+    up_cam = T_world_cam[:3, :3].T @ np.array([0.0, -1.0, 0.0])
+    turn_and_step = motion((0.0, 0.0, 0.25), 0.0) @ motion((0.0, 0.0, 0.0), 30.0)
+    T = levelled(turn_and_step[None], up_cam)[0]
+    axis = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+    assert np.allclose(np.abs(axis @ up_cam), np.radians(30.0))  # about the world's up
+    moved_world = T_world_cam[:3, :3] @ T[:3, 3]
+    assert abs(moved_world[1]) < 1e-9 and np.linalg.norm(moved_world) == pytest.approx(0.25)  # level
+    assert np.allclose(levelled(turn_and_step[None], np.array([0.0, -1.0, 0.0]))[0], turn_and_step)

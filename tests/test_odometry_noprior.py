@@ -242,3 +242,29 @@ def test_a_turn_beside_walls_nearer_than_the_sensors_range(photometric_check: bo
         assert error_deg < max_error_deg
     else:
         assert error_deg > 45.0  # the failure the check addresses, on this view
+
+
+@pytest.mark.parametrize(("blank_max_valid", "max_error_deg"), [(0.02, 2.0), (0.0, None)])
+def test_a_turn_after_a_frame_with_no_depth(blank_max_valid: float, max_error_deg: float | None) -> None:
+    # Two steps towards a wall, the second ending nearer than the sensor's minimum range (a frame
+    # with no depth and one colour), then a 30 deg turn: nothing in the blank frame tells the
+    # turn, so it is registered onto the last frame with depth (blank_max_valid); without, the
+    # turn is taken for another step.
+    from aerrnav.datasets.env import Pose
+    from aerrnav.datasets.houses import HouseConfig, generate_house
+    from aerrnav.datasets.simulator import EmbeddedSim, SimConfig
+    from aerrnav.mapping3d.rgbd_odometry import RgbdOdometry, RgbdOdometryConfig
+
+    sim = EmbeddedSim(generate_house(13, HouseConfig(n_floors=(3, 3))), SimConfig(width_px=320, height_px=240))
+    poses = [((2.0614, 4.501, 3.1189), math.pi), ((1.8114, 4.501, 3.1189), math.pi),
+             ((1.5614, 4.501, 3.1189), math.pi), ((1.5614, 4.501, 3.1189), math.pi + math.radians(30.0))]
+    views = [sim.render_pose(Pose(xyz, yaw_rad)) for xyz, yaw_rad in poses]
+    assert (views[2].depth_m > 0).mean() < 0.02 < (views[3].depth_m > 0).mean()
+    odometry = RgbdOdometry(RgbdOdometryConfig(blank_max_valid=blank_max_valid), views[0].T_world_cam)
+    T_est = [odometry.register(o.rgb, o.depth_m, o.K) for o in views]
+    turn_est, turn_true = (np.linalg.inv(T[2]) @ T[3] for T in (T_est, [o.T_world_cam for o in views]))
+    error_deg = float(rotation_angle_deg((np.linalg.inv(turn_true) @ turn_est)[:3, :3]))
+    if max_error_deg is not None:
+        assert error_deg < max_error_deg
+    else:
+        assert error_deg > 20.0  # the failure the setting addresses, on this view
