@@ -249,8 +249,8 @@ class RgbdOdometryConfig(BaseModel):
     photometric_margin: float = Field(
         default=0.15, ge=0, le=1,
         description="Candidates whose colour agreement is this much below the best's are dropped (fraction of the "
-                    "pixels in view; the true motion was within 0.10 of the search's best on every frame of the "
-                    "surveys of docs/BENCHMARKS.md, issue 19).")
+                    "pixels in view; the true motion scored within 0.12 of the search's best on every frame of the "
+                    "surveys of docs/BENCHMARKS.md, issue 19, session 27).")
     photometric_step_px: int = Field(default=6, ge=1, description="The colour check reads every n-th pixel (px).")
 
 
