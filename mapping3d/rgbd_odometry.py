@@ -412,7 +412,9 @@ class RgbdOdometry:
     """Frame-to-frame dense RGB-D odometry in the world frame (module docstring).
 
     Counters: `frames` (registered calls), `failed_frames` (with dense_solver 'open3d': Open3D
-    found no solution and the fallback solved it). `T_world_cam` is the latest pose.
+    found no solution and the fallback solved it). `T_world_cam` is the latest pose. The
+    world's up is +z of `initial_T_world_cam`'s world (the level prior and the levelled search
+    read it): start a ground robot's camera level in it (batch_map does), not at the identity.
     """
 
     def __init__(self, config: RgbdOdometryConfig | None = None, initial_T_world_cam: FloatArray | None = None) -> None:
