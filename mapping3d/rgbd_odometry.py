@@ -185,7 +185,11 @@ class RgbdOdometryConfig(BaseModel):
                     "depth noise then only makes the geometry look less constraining, it cannot move the pose "
                     "(seed-3 2-floor survey: 0.157 m clean against 0.114 m re-solving).")
     anchor_damping: float = Field(
-        default=1e-3, ge=0, description="That solve's damping towards the prior (per inlier, unitless).")
+        default=5e-3, ge=0,
+        description="That solve's damping towards the prior (per inlier, unitless). It addresses directions the "
+                    "depth pins only weakly (along a corridor whose end is out of range: information per pair about "
+                    "1e-3), where a weak, biased pull would otherwise take the step short; from 0.02 it overrides "
+                    "what the depth shows on flights (docs/BENCHMARKS.md, issue 19, session 27).")
     prior_level: bool = Field(
         default=True, description="The unicycle prior moves level in the world (its rise dropped; the world's "
                                    "up from the pose so far): a rise is taken only where the depth shows it.")
