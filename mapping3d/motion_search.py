@@ -131,6 +131,29 @@ def tilt_motions(pitch_deg: NDArray[np.floating]) -> FloatArray:
     return T
 
 
+def projected(T_prev_cur: FloatArray, points_cur: FloatArray, K: FloatArray, shape: tuple[int, ...],
+              translated: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.float32], NDArray[np.int64],
+                                                                    NDArray[np.bool_]]:
+    """`points_cur` (N, 3) moved by each candidate T_prev_cur (M, 4, 4) into the previous camera
+    and projected with K onto an image of `shape` (height, width): their depths z (M, N), flat
+    pixel indices (M, N; 0 where outside) and whether they land in front, inside (M, N). With
+    `translated` (N,), only those points move with the translation (the others are directions)."""
+    KR = (K @ T_prev_cur[:, :3, :3]).astype(np.float32)  # (M, 3, 3); K's last row is (0, 0, 1): row 2 is z
+    # float32: pixel positions to ~1e-4 px at 320 px, and half the memory traffic of the (M, 3, N) products
+    offsets = (T_prev_cur[:, :3, 3] @ K.T).astype(np.float32)[:, :, None]
+    if translated is not None:
+        offsets = offsets * translated[None, None, :]
+    pixels = np.matmul(KR, points_cur.T.astype(np.float32)) + offsets
+    z = pixels[:, 2]
+    in_front = z > 1e-3
+    z_safe = np.where(in_front, z, 1.0)
+    u = np.rint(pixels[:, 0] / z_safe).astype(np.int64)
+    v = np.rint(pixels[:, 1] / z_safe).astype(np.int64)
+    height, width = shape[0], shape[1]
+    inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    return z, np.where(inside, v * width + u, 0), inside
+
+
 def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours_cur: NDArray[np.float32],
                          depth_prev_m: NDArray[np.float32], colour_prev: NDArray[np.float32], K: FloatArray,
                          config: MotionSearchConfig, of_overlap: bool = False, min_overlap: float = 0.2) -> FloatArray:
@@ -145,17 +168,7 @@ def projective_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, colours
     0.996 against 0.997 of those inside)."""
     if len(points_cur) == 0:
         return np.zeros(len(T_prev_cur))
-    KR = (K @ T_prev_cur[:, :3, :3]).astype(np.float32)  # (M, 3, 3); K's last row is (0, 0, 1): row 2 is z
-    # float32: pixel positions to ~1e-4 px at 320 px, and half the memory traffic of the (M, 3, N) products
-    pixels = np.matmul(KR, points_cur.T.astype(np.float32)) + (T_prev_cur[:, :3, 3] @ K.T).astype(np.float32)[:, :, None]
-    z = pixels[:, 2]
-    in_front = z > 1e-3
-    z_safe = np.where(in_front, z, 1.0)
-    u = np.rint(pixels[:, 0] / z_safe).astype(np.int64)
-    v = np.rint(pixels[:, 1] / z_safe).astype(np.int64)
-    height, width = depth_prev_m.shape
-    inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    flat = np.where(inside, v * width + u, 0)
+    z, flat, inside = projected(T_prev_cur, points_cur, K, depth_prev_m.shape)
     depth_there = depth_prev_m.ravel()[flat]
     depth_ok = inside & (depth_there > 0) & (
         np.abs(depth_there - z) < config.depth_tolerance_m + config.depth_tolerance_per_m * z)
@@ -198,17 +211,8 @@ def photometric_agreement(T_prev_cur: FloatArray, points_cur: FloatArray, has_de
     then wins; the colours of the pixels without depth still refute it."""
     if len(points_cur) == 0:
         return np.zeros(len(T_prev_cur))
-    KR = (K @ T_prev_cur[:, :3, :3]).astype(np.float32)
-    pixels = np.matmul(KR, points_cur.T.astype(np.float32))  # (M, 3, N)
-    pixels += (T_prev_cur[:, :3, 3] @ K.T).astype(np.float32)[:, :, None] * has_depth[None, None, :]
-    z = pixels[:, 2]
-    in_front = z > 1e-3
-    z_safe = np.where(in_front, z, 1.0)
-    u = np.rint(pixels[:, 0] / z_safe).astype(np.int64)
-    v = np.rint(pixels[:, 1] / z_safe).astype(np.int64)
-    height, width = colour_prev.shape[:2]
-    inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    difference = np.abs(colour_prev.reshape(-1, 3)[np.where(inside, v * width + u, 0)] - colours_cur[None])
+    _, flat, inside = projected(T_prev_cur, points_cur, K, colour_prev.shape[:2], has_depth)
+    difference = np.abs(colour_prev.reshape(-1, 3)[flat] - colours_cur[None])
     agree = inside & (difference[..., 0] < colour_tolerance) & (difference[..., 1] < colour_tolerance) & (
         difference[..., 2] < colour_tolerance)  # three compares: a max over the last axis is ~3x slower
     overlap = inside.sum(axis=1)
@@ -297,6 +301,7 @@ __all__ = [
     "distinct_translations",
     "levelled",
     "photometric_agreement",
+    "projected",
     "projective_agreement",
     "ranked_motions",
     "sample_pixels",

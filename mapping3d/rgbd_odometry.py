@@ -244,10 +244,10 @@ class RgbdOdometryConfig(BaseModel):
                     "own yaw grid offers only as a turn and a roll together.")
     photometric_check: bool = Field(
         default=True,
-        description="The search's best motion by the colours of every pixel, with or without depth "
-                    "(motion_search.photometric_agreement), is refined as a further guess where it turns from the "
-                    "others, and the check drops candidates whose colours agree `photometric_margin` less than the "
-                    "best candidate's. It addresses turns in place beside walls nearer than the sensor's minimum "
+        description="Where the search's best turn in place by the colours of every pixel, with or without depth "
+                    "(motion_search.photometric_agreement), beats the first guess's by more than `photometric_margin` "
+                    "and turns from the guesses, it is refined as a further guess and the check drops candidates "
+                    "whose colours agree more than that margin less than the best candidate's. It addresses turns in place beside walls nearer than the sensor's minimum "
                     "range, where the pixels with depth cannot tell the true turn from one laying a bare wall onto "
                     "another.")
     photometric_margin: float = Field(
