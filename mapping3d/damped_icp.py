@@ -37,9 +37,12 @@ class PlaneTarget:
     K: FloatArray
 
 
-def plane_target(depth_m: NDArray[np.floating], K: FloatArray, normal_step_px: int = 1) -> PlaneTarget:
-    """The `PlaneTarget` of a depth frame (m) with intrinsics K (normals over `normal_step_px`)."""
-    return PlaneTarget(points_from_depth(depth_m, K), normals_from_depth(depth_m, K, step_px=normal_step_px),
+def plane_target(depth_m: NDArray[np.floating], K: FloatArray, normal_step_px: int = 1,
+                 central_normals: bool = True) -> PlaneTarget:
+    """The `PlaneTarget` of a depth frame (m) with intrinsics K (normals over `normal_step_px`,
+    central or one-sided differences: normals_from_depth)."""
+    return PlaneTarget(points_from_depth(depth_m, K),
+                       normals_from_depth(depth_m, K, step_px=normal_step_px, central=central_normals),
                        np.asarray(K, dtype=float))
 
 
@@ -53,6 +56,7 @@ class DepthLevels:
     K: FloatArray
     max_points: int
     normal_step_px: int = 1
+    central_normals: bool = True
     _points: dict[int, FloatArray] = field(default_factory=dict, repr=False)
     _targets: dict[int, PlaneTarget] = field(default_factory=dict, repr=False)
 
@@ -76,7 +80,8 @@ class DepthLevels:
     def target(self, shrink_px: int) -> PlaneTarget:
         """The frame's `PlaneTarget` at every `shrink_px`-th pixel."""
         if shrink_px not in self._targets:
-            self._targets[shrink_px] = plane_target(*self._shrunk(shrink_px), self.normal_step_px)
+            self._targets[shrink_px] = plane_target(*self._shrunk(shrink_px), self.normal_step_px,
+                                                        self.central_normals)
         return self._targets[shrink_px]
 
 
@@ -89,28 +94,39 @@ def points_from_depth(depth_m: NDArray[np.floating], K: FloatArray) -> FloatArra
 
 
 def normals_from_depth(depth_m: NDArray[np.floating], K: FloatArray, max_jump_m: float = 0.05,
-                       max_jump_per_m: float = 0.15, step_px: int = 1) -> FloatArray:
-    """(H, W, 3) unit normals facing the camera, from the cross product of the differences to
-    the neighbours `step_px` to the right and below; zero where a neighbour is invalid or
-    differs in depth by more than (`max_jump_m` + `max_jump_per_m` x depth) x `step_px` (an
-    edge; a floor seen at a grazing angle steps by about a tenth of its depth from row to row).
-    A wider step averages depth noise out of the normals (a Kinect-like sensor's noise of a few
-    mm at 2 m turns a 1 px difference's normal by tens of degrees)."""
+                       max_jump_per_m: float = 0.15, step_px: int = 1, central: bool = True) -> FloatArray:
+    """(H, W, 3) unit normals facing the camera, from the cross product of the differences
+    between the neighbours `step_px` to the left and right and those above and below (`central`),
+    or (False) between the pixel and its neighbours to the right and below; zero where a
+    neighbour is invalid or differs from the pixel in depth by more than (`max_jump_m` +
+    `max_jump_per_m` x depth) x `step_px` (an edge; a floor seen at a grazing angle steps by about
+    a tenth of its depth from row to row). A wider step averages depth noise out of the normals
+    (a Kinect-like sensor's noise of a few mm at 2 m turns a 1 px difference's normal by tens of
+    degrees). One-sided differences give the normal of the patch half a pixel to the lower
+    right, and keep normals only on one side of each edge: point-to-plane then turns a forward
+    step by a few thousandths of a degree, always the same way."""
     s = int(step_px)
     points = points_from_depth(depth_m, K)
     z = points[..., 2]
-    normals = np.zeros_like(points)
-    base = points[:-s, :-s]
-    dx = points[:-s, s:] - base
-    dy = points[s:, :-s] - base
+    height, width = z.shape
+    a = s if central else 0  # the first row and column with a normal
+    rows, cols = slice(a, height - s), slice(a, width - s)
+    base = points[rows, cols]
+    right, below = points[a:height - s, a + s:], points[a + s:, a:width - s]
+    left = points[a:height - s, :width - s - a] if central else base
+    above = points[:height - s - a, a:width - s] if central else base
+    dx, dy = right - left, below - above
     cross = np.cross(dx, dy)
     norm = np.linalg.norm(cross, axis=-1)
-    jump = (max_jump_m + max_jump_per_m * z[:-s, :-s]) * s
-    ok = ((z[:-s, :-s] > 0) & (z[:-s, s:] > 0) & (z[s:, :-s] > 0) & (norm > 1e-12)
-          & (np.abs(dx[..., 2]) < jump) & (np.abs(dy[..., 2]) < jump))
+    zc = base[..., 2]
+    jump = (max_jump_m + max_jump_per_m * zc) * s
+    ok = (zc > 0) & (norm > 1e-12)
+    for neighbour in ((right, below, left, above) if central else (right, below)):
+        ok &= (neighbour[..., 2] > 0) & (np.abs(neighbour[..., 2] - zc) < jump)
     n = np.where(ok[..., None], cross / np.maximum(norm, 1e-12)[..., None], 0.0)
     facing = np.einsum("hwc,hwc->hw", n, base) > 0  # towards the camera: n . p < 0
-    normals[:-s, :-s] = np.where(facing[..., None], -n, n)
+    normals = np.zeros_like(points)
+    normals[rows, cols] = np.where(facing[..., None], -n, n)
     return normals
 
 

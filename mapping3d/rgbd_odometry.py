@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from aerrnav.mapping3d.damped_icp import DepthLevels, anchor_step, damped_align, so3_exp, so3_log
 from aerrnav.mapping3d.depth_filter import bilateral_inverse_depth
+from aerrnav.mapping3d.floor_gravity import floor_up_cam, levelled_rotation
 from aerrnav.mapping3d.ground_heights import GroundHeights, rise_to_ground_m
 from aerrnav.mapping3d.motion_search import (
     MotionSearchConfig,
@@ -104,6 +105,12 @@ class RgbdOdometryConfig(BaseModel):
         default=1, ge=1,
         description="The damped solves' normals come from neighbours this many pixels apart at each level (px; "
                     "wider averages depth noise out).")
+    central_normals: bool = Field(
+        default=True,
+        description="The damped solves' normals come from central differences, not from the differences to the "
+                    "neighbours right and below (damped_icp.normals_from_depth). It addresses a bias of the one-sided "
+                    "normals, which belong half a pixel off and exist on one side of each edge only: every forward "
+                    "step was turned a few thousandths of a degree the same way (1-2 degrees over 300 steps).")
     method: DenseMethod = Field(
         default="point_to_plane",
         description="Open3D loss: point_to_plane (depth only), hybrid (depth + intensity), intensity.")
@@ -156,6 +163,11 @@ class RgbdOdometryConfig(BaseModel):
         default=0.1, ge=0, description="Those translations are at least this far apart (m).")
     translation_min_score: float = Field(
         default=0.7, ge=0, le=1, description="... and score at least this fraction of the search's best.")
+    check_unrefined: bool = Field(
+        default=False,
+        description="The check also scores every guess as the search found it, before its dense solve. It addresses "
+                    "solves that slide off a right guess: a turn whose view overlaps the last one little, where the "
+                    "coarse level's wide outlier bound pairs surfaces that are not the same.")
     rerefine: bool = Field(
         default=False, description="Where the check keeps a motion the dense solve did not end at (another "
                                   "translation), solve again from it and keep that unless the images disagree more.")
@@ -256,6 +268,16 @@ class RgbdOdometryConfig(BaseModel):
                     "pixels in view; the true motion scored within 0.12 of the search's best on every frame of the "
                     "surveys of docs/BENCHMARKS.md, issue 19, session 27).")
     photometric_step_px: int = Field(default=6, ge=1, description="The colour check reads every n-th pixel (px).")
+    floor_gravity: bool = Field(
+        default=True,
+        description="After each frame the pose's tilt is turned towards the world's up measured as the mean normal "
+                    "of the level surfaces seen below the camera (floor_gravity.py; floors, treads, table tops). It "
+                    "addresses tilt taken wrong by a tenth of a degree, which no later frame corrects and which "
+                    "makes every later step the depth measures rise or fall in the estimated world.")
+    floor_gravity_gain: float = Field(
+        default=0.5, gt=0, le=1, description="The part of the measured tilt error removed at each frame (fraction).")
+    floor_gravity_max_deg: float = Field(
+        default=5.0, gt=0, description="Surfaces whose normal is within this of the estimated up count as level (deg).")
 
 
 def tensor(array: NDArray[np.generic]) -> o3c.Tensor:
@@ -443,7 +465,7 @@ class RgbdOdometry:
             depth_m = bilateral_inverse_depth(depth_m, c.depth_filter_px, c.depth_filter_sigma_inverse_per_m,
                                               c.depth_filter_sigma_space_px)
         image = rgbd_image(rgb, depth_m) if c.dense_solver == "open3d" else None  # only Open3D's solve reads it
-        levels = DepthLevels(depth_m, K, c.check_points, c.normal_step_px)
+        levels = DepthLevels(depth_m, K, c.check_points, c.normal_step_px, c.central_normals)
         if self._previous is not None:
             rgb_prev, depth_prev, image_prev, levels_prev = self._previous
             before = self._since_reference  # T_ref_prev: identity unless the previous frame was blank
@@ -487,7 +509,8 @@ class RgbdOdometry:
             else:
                 prior = prior_of(refined[0])
                 variants = np.concatenate([translation_variants(T, (last, prior_of(T), guess, *steps))
-                                           for T, guess in zip(refined, guesses, strict=True)] + [raw])
+                                           for T, guess in zip(refined, guesses, strict=True)]
+                                          + [raw, guesses if c.check_unrefined else raw[:0]])
                 if photometric is not None and len(raw):
                     agreement = photometric(variants)
                     variants = variants[agreement >= agreement.max() - c.photometric_margin]
@@ -510,6 +533,8 @@ class RgbdOdometry:
                 self._strides_m.append(level_length_m(T_prev_cur[:3, 3], self.T_world_cam[2, :3]))
             self.T_world_cam = self.T_world_cam @ T_prev_cur
             self.T_prev_cur_last = T_prev_cur
+        if c.floor_gravity:
+            self._level_by_floor(levels)
         if self.ground is not None:
             self._file_ground(self.ground, levels)
         skip = angle_deg(self.T_prev_cur_last[:3, :3]) <= c.blank_max_turn_deg  # else too little overlap is left
@@ -518,6 +543,14 @@ class RgbdOdometry:
         else:
             self._previous, self._since_reference = (rgb, depth_m, image, levels), np.eye(4)
         return self.T_world_cam
+
+    def _level_by_floor(self, levels: DepthLevels) -> None:
+        """Turn the pose's tilt towards the up of the level surfaces this frame sees (`floor_gravity`)."""
+        c = self.config
+        up_cam = floor_up_cam(levels.target(c.fallback_shrink_px), self.T_world_cam[2, :3], c.floor_gravity_max_deg)
+        if up_cam is not None:
+            self.T_world_cam = self.T_world_cam.copy()
+            self.T_world_cam[:3, :3] = levelled_rotation(self.T_world_cam[:3, :3], up_cam, c.floor_gravity_gain)
 
     def _levelling(self, up_cam: FloatArray) -> bool:
         """Whether the search is levelled for a camera whose world up is `up_cam` (camera frame)."""

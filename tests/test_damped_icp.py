@@ -118,3 +118,28 @@ def test_anchor_step_moves_only_what_the_geometry_leaves_free() -> None:
     room_points = points_from_depth(plane_depth(ROOM, T), K)
     room_points = room_points[room_points[..., 2] > 0]
     assert np.allclose(anchor_step(room_points, corner, T, np.eye(4)), T, atol=0.01)  # all pinned: stays (within 1 cm)
+
+
+def sphere_depth(radius_m: float = 1.0, centre_z_m: float = 2.5) -> tuple[np.ndarray, np.ndarray]:
+    """Depth (m) of a sphere ahead of the camera and its true unit normals facing the camera (0 off it)."""
+    v, u = np.mgrid[0:60, 0:80]
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones((60, 80))], axis=-1)
+    a = (rays * rays).sum(-1)
+    b, c = -2.0 * centre_z_m * rays[..., 2], centre_z_m ** 2 - radius_m ** 2
+    disc = b * b - 4 * a * c
+    hit = disc > 0
+    z = np.where(hit, (-b - np.sqrt(np.where(hit, disc, 0.0))) / (2 * a), 0.0)  # rays have z = 1: s is depth
+    normals = np.where(hit[..., None], (rays * z[..., None] - [0.0, 0.0, centre_z_m]) / radius_m, 0.0)
+    return z.astype(np.float32), normals
+
+
+def test_central_normals_belong_to_their_pixel() -> None:
+    # One-sided differences give the normal of the patch half a pixel to the lower right.
+    depth, truth = sphere_depth()
+    errors = {}
+    for central in (True, False):
+        normals = normals_from_depth(depth, K, max_jump_per_m=1.0, central=central)
+        valid = np.abs(normals).sum(axis=-1) > 0
+        cosines = np.clip((normals[valid] * truth[valid]).sum(axis=-1), -1.0, 1.0)
+        errors[central] = float(np.degrees(np.arccos(cosines)).mean())
+    assert errors[True] < 0.1 * errors[False]

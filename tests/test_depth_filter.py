@@ -38,3 +38,14 @@ def test_invalid_pixels_stay_invalid_and_do_not_bleed() -> None:
 def test_a_wrong_shape_is_refused() -> None:
     with pytest.raises(ValueError, match="depth_m"):
         bilateral_inverse_depth(np.ones((4, 4, 3)), 5, 0.01, 2.0)
+
+
+def test_a_floor_running_out_of_the_image_keeps_its_depth_at_the_border() -> None:
+    # A floor's inverse depth rises linearly towards the bottom row; OpenCV's even reflection
+    # folds that ramp at the border, and the bottom rows came out centimetres too far.
+    from tests.planes import ROOM, plane_depth
+
+    floor = plane_depth([ROOM[0]], np.eye(4))
+    smooth = bilateral_inverse_depth(floor, 7, 0.02, 3.0)
+    valid = floor > 0
+    assert np.abs(smooth - floor)[valid].max() < 1e-4
