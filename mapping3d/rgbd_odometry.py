@@ -14,6 +14,7 @@ Per frame (`RgbdOdometry.register`):
     T_prev_cur = most_supported(dense_solve(from T_prev_cur), T_prev_cur)  # with `rerefine` (off)
     T_prev_cur = damped_point_to_plane(from T_prev_cur, anchored at the prior)  # free directions: the prior's
     T_world_cam = T_world_prev @ T_prev_cur
+    T_world_cam = levelled by the floor in view (floor_gravity.py)  # `floor_gravity`
 
 The check (`most_supported`) scores every candidate by how many of the current frame's points
 land on a pixel of the previous frame with matching depth and colour, at the previous frame's
