@@ -164,11 +164,6 @@ class RgbdOdometryConfig(BaseModel):
         default=0.1, ge=0, description="Those translations are at least this far apart (m).")
     translation_min_score: float = Field(
         default=0.7, ge=0, le=1, description="... and score at least this fraction of the search's best.")
-    check_unrefined: bool = Field(
-        default=False,
-        description="The check also scores every guess as the search found it, before its dense solve. It addresses "
-                    "solves that slide off a right guess: a turn whose view overlaps the last one little, where the "
-                    "coarse level's wide outlier bound pairs surfaces that are not the same.")
     rerefine: bool = Field(
         default=False, description="Where the check keeps a motion the dense solve did not end at (another "
                                   "translation), solve again from it and keep that unless the images disagree more.")
@@ -271,8 +266,9 @@ class RgbdOdometryConfig(BaseModel):
     photometric_step_px: int = Field(default=6, ge=1, description="The colour check reads every n-th pixel (px).")
     floor_gravity: bool = Field(
         default=True,
-        description="After each frame the pose's tilt is turned towards the world's up measured as the mean normal "
-                    "of the level surfaces seen below the camera (floor_gravity.py; floors, treads, table tops). It "
+        description="After each frame the pose's tilt is turned towards the world's up measured as the normal of a "
+                    "plane fitted to the level surfaces seen below the camera (floor_gravity.py; floors, treads, table "
+                    "tops). It "
                     "addresses tilt taken wrong by a tenth of a degree, which no later frame corrects and which "
                     "makes every later step the depth measures rise or fall in the estimated world.")
     floor_gravity_gain: float = Field(
@@ -510,8 +506,7 @@ class RgbdOdometry:
             else:
                 prior = prior_of(refined[0])
                 variants = np.concatenate([translation_variants(T, (last, prior_of(T), guess, *steps))
-                                           for T, guess in zip(refined, guesses, strict=True)]
-                                          + [raw, guesses if c.check_unrefined else raw[:0]])
+                                           for T, guess in zip(refined, guesses, strict=True)] + [raw])
                 if photometric is not None and len(raw):
                     agreement = photometric(variants)
                     variants = variants[agreement >= agreement.max() - c.photometric_margin]
