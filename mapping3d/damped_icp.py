@@ -155,6 +155,17 @@ def so3_log(R: FloatArray) -> FloatArray:
     return axis_sin * (angle / np.sin(angle))
 
 
+def rotation_onto(a: FloatArray, b: FloatArray, share: float = 1.0) -> FloatArray:
+    """3x3: `share` (0-1) of the smallest rotation taking the unit vector `a` onto the unit vector
+    `b` (about their cross product); the identity where they are parallel."""
+    axis = np.cross(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    sin_angle = float(np.linalg.norm(axis))
+    if sin_angle < 1e-12:
+        return np.eye(3)
+    angle = float(np.arctan2(sin_angle, float(np.asarray(a, dtype=float) @ np.asarray(b, dtype=float))))
+    return so3_exp(axis / sin_angle * angle * share)
+
+
 def se3_exp(xi: FloatArray) -> FloatArray:
     """4x4 transform of the twist xi = (translation (3), rotation vector (3)) (first-order
     translation coupling: the steps here are small)."""
@@ -272,6 +283,7 @@ __all__ = [
     "plane_pairs",
     "plane_target",
     "points_from_depth",
+    "rotation_onto",
     "se3_exp",
     "se3_log_approx",
     "so3_exp",

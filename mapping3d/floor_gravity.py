@@ -15,7 +15,7 @@ Frames: the camera frame of frames.py (OpenCV: x right, y down, z forward); the 
 from __future__ import annotations
 
 import numpy as np
-from aerrnav.mapping3d.damped_icp import PlaneTarget, so3_exp
+from aerrnav.mapping3d.damped_icp import PlaneTarget, rotation_onto
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -54,13 +54,6 @@ def levelled_rotation(R_world_cam: FloatArray, up_cam_measured: FloatArray, gain
     (unit); the rotation's axis is level, so the heading stays."""
     R = np.asarray(R_world_cam, dtype=float)
     up_estimated = R[2, :3]  # R^T (0, 0, 1): the world's up in the camera frame, as estimated
-    measured = np.asarray(up_cam_measured, dtype=float)
-    axis = np.cross(measured, up_estimated)  # rotating `measured` onto `up_estimated` (camera frame)
-    sin_angle = float(np.linalg.norm(axis))
-    if sin_angle < 1e-12:
-        return R.copy()
-    angle = float(np.arctan2(sin_angle, float(measured @ up_estimated)))
-    return np.asarray(R @ so3_exp(axis / sin_angle * angle * gain), dtype=np.float64)
-
+    return np.asarray(R @ rotation_onto(up_cam_measured, up_estimated, gain), dtype=np.float64)
 
 __all__ = ["floor_up_cam", "levelled_rotation"]

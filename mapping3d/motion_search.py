@@ -21,6 +21,7 @@ camera frame of frames.py (OpenCV: x right, y down, z forward); yaw turns about 
 from __future__ import annotations
 
 import numpy as np
+from aerrnav.mapping3d.damped_icp import rotation_onto
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -112,13 +113,8 @@ def levelled(T_prev_cur: FloatArray, up_cam: FloatArray) -> FloatArray:
     level in the world. The motions are conjugated by the least rotation C taking the level
     camera's up (-y) onto `up_cam`: C T C^-1 (a camera tilted down a flight turns about the
     vertical, not about its own y axis)."""
-    a, b = np.array([0.0, -1.0, 0.0]), np.asarray(up_cam, dtype=float) / np.linalg.norm(up_cam)
-    v, cos = np.cross(a, b), float(a @ b)
-    if np.linalg.norm(v) < 1e-9:
-        return np.asarray(T_prev_cur, dtype=float)  # level already (a camera upside down is not levelled)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    C = np.eye(4)
-    C[:3, :3] = np.eye(3) + vx + vx @ vx / (1.0 + cos)
+    C = np.eye(4)  # level already, or upside down: the identity (a camera upside down is not levelled)
+    C[:3, :3] = rotation_onto(np.array([0.0, -1.0, 0.0]), np.asarray(up_cam, dtype=float) / np.linalg.norm(up_cam))
     return np.asarray(C @ np.asarray(T_prev_cur, dtype=float) @ C.T, dtype=float)  # C.T: C's inverse (a rotation)
 
 

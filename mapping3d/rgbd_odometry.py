@@ -407,7 +407,7 @@ def typical_stride(T_straight: FloatArray, stride_m: float, up: FloatArray) -> F
     straight = np.array(T_straight, dtype=float)
     t = straight[:3, 3]
     rise = float(t @ up) * np.asarray(up, dtype=float)
-    length_m = float(np.linalg.norm(t - rise))
+    length_m = level_length_m(t, up)
     if length_m > 1e-3:
         straight[:3, 3] = rise + (t - rise) * stride_m / length_m
     return straight
